@@ -86,6 +86,7 @@ SPECS: dict[str, Spec] = {
     "thermo_every": Spec("int", "steps", "thermo (progress) interval", 1.0),
     "restart_every": Spec("int", "steps", "restart-file interval (0: none)", 0.0),
     "t_end": _pos("s", "simulated time"),
+    "t_settle": _nonneg("s", "simulated time a start-up block is left to settle before the run"),
     # validation experiments
     "v0": _pos("m/s", "impact speed"),
     "N": Spec("int", "", "number of grains", 1.0),
@@ -98,6 +99,8 @@ SPECS: dict[str, Spec] = {
 
 #: Pairs of which a parameter set gives exactly one.
 EXCLUSIVE = (("m", "density"), ("gamma_n", "e_n"))
+#: Run-control keys every experiment accepts.
+RUN_CONTROL = ("dump_every", "thermo_every", "restart_every", "t_end")
 #: Lengths that must hold at least one grain diameter.
 AT_LEAST_ONE_GRAIN = ("W", "L")
 
@@ -119,7 +122,7 @@ class Experiment:
     @property
     def keys(self) -> list[str]:
         """The keys this experiment accepts: its defaults and their exclusive partners."""
-        keys = set(self.defaults)
+        keys = set(self.defaults) | set(RUN_CONTROL)
         for a, b in EXCLUSIVE:
             if a in keys or b in keys:
                 keys |= {a, b}

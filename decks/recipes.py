@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any, Callable
 
-from .params import Params
+from .params import ParameterError, Params
 
 Recipe = Callable[[Params], dict[str, Any]]
 
@@ -65,7 +65,67 @@ def newton_column(p: Params) -> dict[str, Any]:
     }
 
 
+#: Lattice spacing of the benchmark block, in grain diameters (the gap lets grains settle).
+BENCH_LATTICE = 1.05
+#: Largest random displacement of a lattice site along each axis, as a fraction of the gap
+#: a − d. It breaks the lattice's symmetry (unperturbed, every grain keeps its y for ever
+#: and the block stays a stack of independent 2D planes); below 0.5 no two grains overlap.
+BENCH_JITTER = 0.4
+#: Empty height above the block, in grain diameters, so no grain reaches the box top.
+BENCH_HEADROOM = 10.0
+
+
+def bench_box(p: Params) -> dict[str, Any]:
+    """A dense block of grains on a simple cubic lattice, for throughput (bench/run_bench.py).
+
+    The cell is periodic along x (length L), with a flat base at z = 0 and flat side walls
+    at y = 0 and y = W; gravity g is tilted by phi towards +x. The lattice spacing
+    ``a = L / nx`` is the nearest to BENCH_LATTICE·d from above that repeats across the
+    periodic length; ``ny`` rows fit between the side walls with the same clearance
+    (a − d)/2 as between grains, centred; ``nz`` whole layers give the count nearest N.
+    The lattice origin puts every site half a spacing inside the fill region, so no site
+    lies on a region or box edge; each grain is then displaced at random (``seed``) by up
+    to BENCH_JITTER·(a − d) along each axis, which leaves every gap open.
+
+    The deck first lets the block collapse and settle for ``t_settle`` (``settle_steps``;
+    0: no settling run) and writes the settled state to
+    ``restart/restart.<settle_steps>.<engine>``, then runs ``t_end`` more
+    (``timed_steps``); the benchmark times that last run only, resumed from the restart.
+    """
+    d, dt, L, W = p["d"], p["dt"], p["L"], p["W"]
+    g, phi = p.values.get("g", 9.81), math.radians(p.values.get("phi", 0.0))
+    nx = max(1, math.floor(L / (BENCH_LATTICE * d) * (1 + 1e-12)))
+    a = L / nx
+    ny = math.floor(W / a * (1 + 1e-12))
+    if ny < 1:
+        raise ParameterError(f"W = {p.given['W']}: narrower than one lattice spacing ({a:.4g} m)")
+    nz = max(1, round(p["N"] / (nx * ny)))
+    y0 = (W - (ny - 1) * a) / 2  # first row's centre
+    height = nz * a
+    t_settle = p.values.get("t_settle", 0.0)
+    settle_steps = _steps(t_settle, dt) if t_settle > 0 else 0
+    timed = _steps(p.values.get("t_end", 0.02), dt)
+    steps = settle_steps + timed
+    return {
+        "wall": True,
+        "box": (0.0, L, 0.0, W, 0.0, height + BENCH_HEADROOM * d),
+        "spacing": a,
+        "origin": (0.5, (y0 / a) % 1.0, 0.5),
+        "fill": (0.0, L, y0 - a / 2, y0 + (ny - 0.5) * a, 0.0, height),
+        "lattice": (nx, ny, nz),
+        "jitter": BENCH_JITTER * (a - d),
+        "natoms": nx * ny * nz,
+        "gravity_vector": (math.sin(phi), 0.0, -math.cos(phi)),
+        "settle_steps": settle_steps,
+        "timed_steps": timed,
+        "steps": steps,
+        "dump_every": p.values.get("dump_every", steps),
+        "thermo_every": p.values.get("thermo_every", max(1, timed // 20)),
+    }
+
+
 RECIPES: dict[str, Recipe] = {
     "binary_collision": binary_collision,
     "newton_column": newton_column,
+    "bench_box": bench_box,
 }

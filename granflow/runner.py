@@ -101,8 +101,9 @@ def latest_restart(run_dir: Path, engine: str) -> tuple[Path, int] | None:
     return best
 
 
-def truncate_dump(path: Path, last_timestep: int) -> None:
-    """Cut a text dump after the last frame whose timestep is <= ``last_timestep``."""
+def truncate_dump(path: Path, timestep: int) -> None:
+    """Cut a text dump before its first frame at or after ``timestep`` (the resumed run
+    writes that frame again)."""
     if not path.is_file():
         return
     cut = None
@@ -114,7 +115,7 @@ def truncate_dump(path: Path, last_timestep: int) -> None:
                 break
             if line.startswith(b"ITEM: TIMESTEP"):
                 step = int(fh.readline().split()[0])
-                if step > last_timestep:
+                if step >= timestep:
                     cut = pos
                     break
     if cut is not None:
@@ -181,12 +182,23 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
     atomic_write_text(run_dir / RUN_FILE, json.dumps(record, indent=2) + "\n")
     follow = _Follow()
     t0 = time.monotonic()
-    bar = tqdm(total=steps, initial=resumed_from or 0, unit="step", disable=None if progress is None else not progress, desc=f"{rec['experiment']} [{engine}]",
-               dynamic_ncols=True, leave=False)
-    state, code = "failed", None
+    bar = tqdm(total=steps, initial=resumed_from or 0, unit="step",
+               disable=None if progress is None else not progress,
+               desc=f"{rec['experiment']} [{engine}]", dynamic_ncols=True, leave=False)
     proc = subprocess.Popen(cmd, cwd=run_dir, env=engine_env(engine), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, bufsize=1,
                             start_new_session=True)
+    # Ctrl-C or a kill (a scheduler's cancel) stops the engine; the record is still written.
+    stop: list[int] = []
+
+    def _on_signal(signum: int, _frame: Any) -> None:
+        stop.append(signum)
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+
+    handlers = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         with (run_dir / log).open("w") as out:
             for line in proc.stdout:
@@ -195,16 +207,14 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
                 if step is not None and step > bar.n:
                     bar.update(step - bar.n)
         code = proc.wait()
-        state = "completed"
-    except KeyboardInterrupt:
-        os.killpg(proc.pid, signal.SIGTERM)
-        code = proc.wait()
-        state = "interrupted"
     finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
         bar.close()
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+    state = "interrupted" if stop else "completed"
     problems = list(follow.errors)
     if state == "completed":
         if code != 0:
@@ -227,7 +237,7 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
         record["log_tail"] = list(follow.tail)[-15:]
     atomic_write_text(run_dir / RUN_FILE, json.dumps(record, indent=2) + "\n")
     if state == "interrupted":
-        raise KeyboardInterrupt
+        raise KeyboardInterrupt(f"{run_dir}: interrupted by signal {stop[0]} at step {follow.last_step}")
     if state == "failed":
         detail = "\n  ".join(problems + (record.get("log_tail") or []))
         raise RunError(f"{engine} run in {run_dir} failed:\n  {detail}", record)

@@ -1,0 +1,157 @@
+"""The ``granflow`` command: new, run, validate, dump-info, experiments."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from granflow.decks import params as params_mod
+from granflow.decks import templater
+from granflow.engine_paths import ENGINES, EngineNotFound, available
+
+
+def _overrides(items: Sequence[str] | None) -> dict:
+    out = {}
+    for item in items or []:
+        key, value = params_mod.parse_assignment(item)
+        out[key] = value
+    return out
+
+
+def cmd_experiments(args: argparse.Namespace) -> int:
+    for name in params_mod.list_experiments():
+        exp = params_mod.load_experiment(name)
+        print(f"{name:20s} {exp.section:16s} {exp.description}")
+    return 0
+
+
+def cmd_new(args: argparse.Namespace) -> int:
+    p = params_mod.resolve(args.experiment, _overrides(args.set), engine=args.engine)
+    out = templater.write_run_dir(p, args.engine, args.output, force=args.force)
+    d = p.derived
+    print(f"wrote {out}/ ({templater.PARAMS_FILE}, {templater.deck_name(args.engine)})")
+    if d:
+        print(f"  t_c = {d['t_c']:.4g} s, e_n = {d['e_n']:.4f}, dt = {d['dt']:.4g} s "
+              f"(t_c/{1 / d['dt_over_tc']:.0f}), c = {d['sound_speed']:.4g} m/s, "
+              f"mg/kn = {d['deformation_d']:.2g} d")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from granflow import runner
+
+    rec = runner.run(args.run_dir, np=args.np, resume=args.resume,
+                     progress=False if args.quiet else None)
+    print(f"{rec['state']}: {rec['engine_version']}, {rec['last_step']} steps in "
+          f"{rec['wall_time_s']:.1f} s; see {Path(args.run_dir) / runner.RUN_FILE}")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from granflow.validation import checks
+
+    engines = list(ENGINES) if args.engine == "both" else [args.engine]
+    for engine in engines:
+        if not available(engine):
+            raise EngineNotFound(f"{engine} is not installed (see README: set-up)")
+    names = args.checks or list(checks.CHECKS)
+    results = checks.run_checks(names, engines, _overrides(args.set), workdir=args.keep)
+    if args.json:
+        print(json.dumps({"checks": [
+            {k: r.as_dict()[k] for k in ("name", "engine", "measured", "expected",
+                                         "rel_error", "tolerance", "ok")} for r in results]},
+            indent=2))
+    else:
+        print(f"{'check':24s} {'engine':9s} {'measured':>13s} {'analytic':>13s} "
+              f"{'rel.err':>9s} {'tol':>6s}  pass")
+        for r in results:
+            print(f"{r.name:24s} {r.engine:9s} {r.measured:13.6g} {r.expected:13.6g} "
+                  f"{100 * r.rel_error:+8.3f}% {100 * r.tolerance:5.1f}%  "
+                  f"{'yes' if r.ok else 'NO'}  {r.unit} {r.detail}")
+        if args.production_dt:
+            for engine in engines:
+                for r in checks.production_dt_errors(engine, _overrides(args.set)):
+                    print(f"{r.name:24s} {r.engine:9s} {r.measured:13.6g} {r.expected:13.6g} "
+                          f"{100 * r.rel_error:+8.3f}%    (information: production time step)")
+        failed = sum(not r.ok for r in results)
+        print(f"{len(results) - failed} passed, {failed} failed")
+    return 1 if any(not r.ok for r in results) else 0
+
+
+def cmd_dump_info(args: argparse.Namespace) -> int:
+    from granflow.postproc.dump import dump_info
+
+    info = dump_info(args.file)
+    if args.json:
+        print(json.dumps(info))
+    else:
+        steps, atoms = info["timesteps"], info["atoms"]
+        print(f"{info['path']}: {info['frames']} frames")
+        if steps:
+            print(f"  timesteps {steps[0]} .. {steps[-1]}")
+            print(f"  atoms     {min(atoms)} .. {max(atoms)}")
+        print(f"  columns   {' '.join(info['columns'])}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="granflow", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("experiments", help="list the experiments")
+    s.set_defaults(func=cmd_experiments)
+
+    s = sub.add_parser("new", help="write a run directory (parameters + deck)")
+    s.add_argument("experiment", help="experiment name (see `granflow experiments`) or a .toml file")
+    s.add_argument("-o", "--output", required=True, help="run directory to create")
+    s.add_argument("--engine", choices=ENGINES, default="lammps")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
+    s.add_argument("--force", action="store_true", help="replace a non-empty run directory")
+    s.set_defaults(func=cmd_new)
+
+    s = sub.add_parser("run", help="run a run directory's deck on its engine")
+    s.add_argument("run_dir")
+    s.add_argument("--np", type=int, default=1, help="MPI ranks")
+    s.add_argument("--resume", action="store_true", help="resume from the newest restart file")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("validate", help="analytic checks of the contact model on real engines")
+    s.add_argument("checks", nargs="*", help="checks to run (default: all)")
+    s.add_argument("--engine", choices=(*ENGINES, "both"), default="lammps")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--production-dt", action="store_true",
+                   help="also report the collision errors at the production step t_c/50")
+    s.add_argument("--keep", metavar="DIR", help="keep the validation runs in DIR")
+    s.set_defaults(func=cmd_validate)
+
+    s = sub.add_parser("dump-info", help="frames, timesteps, atom counts and columns of a dump")
+    s.add_argument("file")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_dump_info)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from granflow.postproc.dump import DumpError
+    from granflow.runner import RunError
+
+    try:
+        return args.func(args)
+    except (params_mod.ParameterError, DumpError, RunError, EngineNotFound,
+            FileExistsError, FileNotFoundError) as exc:
+        print(f"granflow: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("granflow: interrupted; `granflow run DIR --resume` continues from the last restart",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

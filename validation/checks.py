@@ -1,0 +1,198 @@
+"""Analytic checks of each engine's contact model (thesis §2.2.6, §2.3.1).
+
+Each check builds a run directory from an experiment file, runs it on the real engine,
+reads the dump and compares a measured number with its analytic value:
+
+==================  ===========================================  =========
+check               measured vs analytic                         tolerance
+==================  ===========================================  =========
+restitution         binary collision e_n vs exp(−γ_n t_c/2m_eff)  1 %
+contact-time        binary collision t_c vs π/sqrt(k/m_eff − b²)  1 %
+wall-restitution    grain on a wall (m_eff = m)                   1 %
+wall-contact-time   grain on a wall                               1 %
+sound-speed         Newton-column pulse vs c = d sqrt(k_n/m)      2 %
+sound-speed-v0x10   same at 10× the impact speed                  2 %
+sound-speed-undamped  same with γ_n = 0                           2 %
+==================  ===========================================  =========
+
+The checks run at dt = t_c/1000 (the experiment files' default), where the integrator's
+error is far inside the tolerances; :func:`production_dt_errors` reports the same
+measurements at the production step t_c/50, separately, for information.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+
+from granflow import runner
+from granflow.decks import params as params_mod
+from granflow.decks import templater
+from granflow.postproc.dump import iter_frames
+
+from . import measure
+
+TOL_COLLISION = 0.01
+TOL_SOUND = 0.02
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    name: str
+    engine: str
+    measured: float
+    expected: float
+    rel_error: float
+    tolerance: float
+    ok: bool
+    unit: str = ""
+    detail: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _result(name: str, engine: str, measured: float, expected: float, tol: float,
+            unit: str = "", detail: str = "") -> CheckResult:
+    rel = (measured - expected) / expected
+    return CheckResult(name, engine, measured, expected, rel, tol, bool(abs(rel) <= tol), unit, detail)
+
+
+def _run(experiment: str, engine: str, overrides: Mapping[str, Any], workdir: Path,
+         tag: str) -> tuple[params_mod.Params, list]:
+    p = params_mod.resolve(experiment, overrides, engine=engine)
+    run_dir = templater.write_run_dir(p, engine, workdir / f"{engine}-{tag}")
+    runner.run(run_dir, progress=False)
+    frames = list(iter_frames(run_dir / templater.DUMP_FILE, sort_by_id=True))
+    return p, frames
+
+
+def _series(frames: list, dt: float, column: str) -> tuple[np.ndarray, np.ndarray]:
+    t = np.array([f.timestep for f in frames]) * dt
+    return t, np.stack([f[column] for f in frames])
+
+
+def measure_collision(experiment_overrides: Mapping[str, Any], engine: str,
+                      workdir: Path) -> tuple[measure.Collision, params_mod.Params]:
+    """Run one binary collision (grain–grain or grain–wall) and measure t_c, e_n."""
+    partner = experiment_overrides.get("partner", "grain")
+    p, frames = _run("binary-collision", engine, experiment_overrides, workdir, f"collision-{partner}")
+    d = p["d"]
+    t, x = _series(frames, p["dt"], "x")
+    _, vx = _series(frames, p["dt"], "vx")
+    if partner == "wall":
+        overlap, v_rel = d / 2 - x[:, 0], -vx[:, 0]
+    else:
+        overlap, v_rel = d - (x[:, 1] - x[:, 0]), vx[:, 0] - vx[:, 1]
+    return measure.collision_times_and_restitution(t, overlap, v_rel), p
+
+
+def measure_column(overrides: Mapping[str, Any], engine: str, workdir: Path,
+                   tag: str) -> tuple[measure.Pulse, params_mod.Params]:
+    p, frames = _run("newton-column", engine, overrides, workdir, f"column-{tag}")
+    t, vx = _series(frames, p["dt"], "vx")
+    x0 = frames[0]["x"][1:]  # grain 1 is the striker
+    return measure.pulse_speed(x0, t, vx[:, 1:]), p
+
+
+def _collision_checks(engine: str, overrides: Mapping[str, Any], workdir: Path,
+                      partner: str) -> list[CheckResult]:
+    col, p = measure_collision({**overrides, "partner": partner}, engine, workdir)
+    prefix = "wall-" if partner == "wall" else ""
+    suffix = "_wall" if partner == "wall" else ""
+    return [
+        _result(f"{prefix}restitution", engine, col.e_n, p[f"e_n{suffix}"], TOL_COLLISION),
+        _result(f"{prefix}contact-time", engine, col.t_c, p[f"t_c{suffix}"], TOL_COLLISION, "s",
+                f"{col.n_contact_samples} samples in contact"),
+    ]
+
+
+def _column_check(name: str, engine: str, overrides: Mapping[str, Any], workdir: Path) -> list[CheckResult]:
+    pulse, p = measure_column(overrides, engine, workdir, name)
+    return [_result(name, engine, pulse.c, p["sound_speed"], TOL_SOUND, "m/s",
+                    f"fit over {pulse.n_grains} grains, ±{pulse.c_stderr:.2g} m/s")]
+
+
+def _undamped(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """γ_n = 0 (and γ_t = 0, since LAMMPS ties γ_t to γ_n): a purely elastic chain."""
+    out = {k: v for k, v in overrides.items() if k not in ("gamma_n", "e_n", "gamma_t")}
+    return {**out, "gamma_n": 0.0, "gamma_t": 0.0}
+
+
+def _faster(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    base = params_mod.resolve("newton-column", _column_only(overrides)).values["v0"]
+    return {**overrides, "v0": 10 * base}
+
+
+def _column_only(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    keys = set(params_mod.load_experiment("newton-column").keys)
+    return {k: v for k, v in overrides.items() if k in keys}
+
+
+def _collision_only(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    keys = set(params_mod.load_experiment("binary-collision").keys)
+    return {k: v for k, v in overrides.items() if k in keys}
+
+
+Check = Callable[[str, Mapping[str, Any], Path], list[CheckResult]]
+
+CHECKS: dict[str, Check] = {
+    "collision": lambda e, o, w: _collision_checks(e, _collision_only(o), w, "grain"),
+    "wall-collision": lambda e, o, w: _collision_checks(e, _collision_only(o), w, "wall"),
+    "sound-speed": lambda e, o, w: _column_check("sound-speed", e, _column_only(o), w),
+    "sound-speed-v0x10": lambda e, o, w: _column_check("sound-speed-v0x10", e, _faster(o), w),
+    "sound-speed-undamped": lambda e, o, w: _column_check(
+        "sound-speed-undamped", e, _undamped(_column_only(o)), w),
+}
+
+
+def check_inputs(overrides: Mapping[str, Any], engines: Iterable[str]) -> None:
+    """Validate overrides for every experiment the checks use, before any engine starts.
+
+    A key must belong to at least one of the validation experiments.
+    """
+    known = set(params_mod.load_experiment("binary-collision").keys) | set(
+        params_mod.load_experiment("newton-column").keys)
+    for key in overrides:
+        if key not in known:
+            raise params_mod.ParameterError(
+                f"unknown key '{key}' for the validation experiments; known: {', '.join(sorted(known))}")
+    for engine in engines:
+        params_mod.resolve("binary-collision", _collision_only(overrides), engine=engine)
+        params_mod.resolve("newton-column", _column_only(overrides), engine=engine)
+
+
+def run_checks(names: Iterable[str], engines: Iterable[str], overrides: Mapping[str, Any] | None = None,
+               workdir: str | Path | None = None) -> list[CheckResult]:
+    """Run the named checks on each engine; raises ParameterError before any run on bad input."""
+    names, engines, overrides = list(names), list(engines), dict(overrides or {})
+    for n in names:
+        if n not in CHECKS:
+            raise params_mod.ParameterError(f"unknown check '{n}'; known: {', '.join(CHECKS)}")
+    check_inputs(overrides, engines)
+    results: list[CheckResult] = []
+    with tempfile.TemporaryDirectory(prefix="granflow-validate-") as tmp:
+        base = Path(workdir) if workdir else Path(tmp)
+        base.mkdir(parents=True, exist_ok=True)
+        for engine in engines:
+            for n in names:
+                results.extend(CHECKS[n](engine, overrides, base))
+    return results
+
+
+def production_dt_errors(engine: str, overrides: Mapping[str, Any] | None = None,
+                         fraction: float = params_mod.DEFAULT_DT_FRACTION) -> list[CheckResult]:
+    """The collision measurements at the production step t_c/``fraction`` (information only).
+
+    At t_c/50 the contact starts anywhere inside a step, which moves e_n by up to a few %.
+    """
+    o = {**_collision_only(overrides or {}), "dt": f"tc/{fraction:g}"}
+    with tempfile.TemporaryDirectory(prefix="granflow-validate-") as tmp:
+        res = _collision_checks(engine, o, Path(tmp), "grain")
+    return [CheckResult(**{**r.as_dict(), "name": f"{r.name}@tc/{fraction:g}",
+                           "tolerance": math.nan, "ok": True}) for r in res]
