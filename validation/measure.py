@@ -106,7 +106,7 @@ def pulse_speed(x: np.ndarray, t: np.ndarray, v: np.ndarray, *, skip_start: int 
     broadening (its width grows as j^(1/3)); with damping the front also spreads
     diffusively, which that term absorbs in part. Measured on both engines, this estimator
     stays within 1.1 % of d sqrt(k_n/m) for e_n from 0.4 to 1 over a 100-grain chain,
-    where a plain straight-line fit of the same times is off by up to 4 % (peak times: 3 %).
+    where a plain straight-line fit of the same times is off by 4 % (peak times: 2 %).
     The first ``skip_start`` grains (near field of the impact) and the last ``skip_end``
     (reflection at the free end) are left out.
     """
