@@ -187,6 +187,7 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
                desc=f"{rec['experiment']} [{engine}]", dynamic_ncols=True, leave=False)
     proc = subprocess.Popen(cmd, cwd=run_dir, env=engine_env(engine), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, bufsize=1,
+                            encoding="utf-8", errors="replace",  # LIGGGHTS can print junk bytes
                             start_new_session=True)
     # Ctrl-C or a kill (a scheduler's cancel) stops the engine; the record is still written.
     stop: list[int] = []

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -25,8 +26,13 @@ def engine_param(engine: str):
 ENGINE_PARAMS = [engine_param(e) for e in ENGINES]
 
 
+def granflow_exe() -> str:
+    """The console command installed beside this interpreter (the venv's), else on PATH."""
+    beside = Path(sys.executable).with_name("granflow")
+    return str(beside) if beside.is_file() else (shutil.which("granflow") or "granflow")
+
+
 def granflow(*args: str, check: bool = False, timeout: float = 600) -> subprocess.CompletedProcess:
     """Run the installed console command in a fresh process."""
-    exe = shutil.which("granflow") or str(sys.executable).replace("python", "granflow")
-    return subprocess.run([exe, *args], capture_output=True, text=True, check=check,
+    return subprocess.run([granflow_exe(), *args], capture_output=True, text=True, check=check,
                           timeout=timeout)

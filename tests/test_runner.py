@@ -15,7 +15,7 @@ from granflow.decks import params as P
 from granflow.decks import templater
 from granflow.postproc.dump import iter_frames
 
-from conftest import ENGINE_PARAMS, granflow
+from conftest import ENGINE_PARAMS, granflow, granflow_exe
 
 
 @pytest.mark.parametrize("engine", ENGINE_PARAMS)
@@ -28,7 +28,7 @@ def test_engine_error_is_reported_with_its_line(tmp_path, engine):
         runner.run(run_dir, progress=False)
     assert "ERROR" in str(exc.value) and "nve/sphere_typo" in str(exc.value)
     rec = json.loads((run_dir / "run.json").read_text())
-    assert rec["state"] == "failed" and rec["exit_code"] != 0 or rec["errors"]
+    assert rec["state"] == "failed"
     assert any("ERROR" in e for e in rec["errors"])
     r = granflow("run", "-q", str(run_dir))
     assert r.returncode == 2 and "failed" in r.stderr and "ERROR" in r.stderr
@@ -59,7 +59,7 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, engine):
         assert granflow("new", "newton-column", "-o", str(tmp_path / name), "--engine", engine,
                         *argv).returncode == 0
     killed, straight = tmp_path / "killed", tmp_path / "straight"
-    proc = subprocess.Popen([*granflow_argv(), "run", "-q", str(killed)],
+    proc = subprocess.Popen([granflow_exe(), "run", "-q", str(killed)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     marker = killed / "restart" / f"restart.20000.{engine}"
     deadline = time.monotonic() + 120
@@ -82,11 +82,6 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, engine):
     # Restart rebuilds neighbour lists, which reorders force sums: equal to round-off (v0 = 0.5 m/s).
     np.testing.assert_allclose(a[-1]["vx"], b[-1]["vx"], rtol=1e-9, atol=1e-8)
     assert json.loads((killed / "run.json").read_text())["resumed_from_step"] >= 20000
-
-
-def granflow_argv() -> list[str]:
-    import shutil
-    return [shutil.which("granflow")]
 
 
 def test_resume_without_restart_files_is_refused(tmp_path):
