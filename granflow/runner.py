@@ -200,6 +200,7 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
             pass
 
     handlers = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    code, crash = None, None
     try:
         with (run_dir / log).open("w") as out:
             for line in proc.stdout:
@@ -208,6 +209,8 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
                 if step is not None and step > bar.n:
                     bar.update(step - bar.n)
         code = proc.wait()
+    except Exception as exc:  # the runner itself broke: still leave a true record
+        crash = exc
     finally:
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
@@ -217,6 +220,8 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
             proc.wait()
     state = "interrupted" if stop else "completed"
     problems = list(follow.errors)
+    if crash is not None:
+        problems.append(f"granflow runner error: {crash!r}")
     if state == "completed":
         if code != 0:
             problems.append(f"engine exited with status {code}")
