@@ -88,3 +88,20 @@ def test_resume_without_restart_files_is_refused(tmp_path):
     run_dir = templater.write_run_dir(P.resolve("binary-collision"), "lammps", tmp_path / "r")
     r = granflow("run", "--resume", str(run_dir))
     assert r.returncode == 2 and "nothing to resume from" in r.stderr
+
+
+@pytest.mark.parametrize("engine", ENGINE_PARAMS)
+def test_two_mpi_ranks_give_the_same_pulse(tmp_path, engine):
+    """--np 2 splits the Newton column between ranks; the measured c must not change."""
+    from granflow.validation import checks
+
+    one, p = checks.measure_column({}, engine, tmp_path / "np1", "np1")
+    run_dir = templater.write_run_dir(p, engine, tmp_path / "np2")
+    rec = runner.run(run_dir, np=2, progress=False)
+    assert rec["np"] == 2 and "2 procs" in (run_dir / f"log.{engine}").read_text()
+    frames = list(iter_frames(run_dir / "dump.atoms", sort_by_id=True))
+    t = np.array([f.timestep for f in frames]) * p["dt"]
+    v = np.stack([f["vx"] for f in frames])
+    from granflow.validation import measure
+    two = measure.pulse_speed(frames[0]["x"][1:], t, v[:, 1:])
+    assert two.c == pytest.approx(one.c, rel=1e-9)
