@@ -1,0 +1,663 @@
+#!/usr/bin/env python
+"""Throughput benchmark: the engines in particle-steps/s, the dump reader in MB/s.
+
+(a) Engines. The experiment ``bench-box`` (decks/experiments/bench-box.toml: ~6000 SSH
+grains, periodic along the flow, flat base and side walls, gravity tilted by phi) is
+first run once per engine to let its lattice settle into a dense block; the deck saves
+the settled block as a restart file. Every timed run is a fresh run directory resumed
+from that restart through ``granflow.runner.run(dir, np=N, resume=True)``, so all the
+runs of one engine start from the same state, with 1 and 2 MPI ranks. Throughput is
+``atoms x steps / loop time`` from the engine's ``Loop time of X on N procs for S steps
+with A atoms`` line in the run's log: setup (reading the restart, the first neighbour
+list) is excluded. Each run is checked for a constant atom count.
+
+(b) Dump reading. A LAMMPS-style text dump (``ITEM:`` headers, atom values ``%g`` as
+LAMMPS writes them, columns id type x y z vx vy vz omegax omegay omegaz radius) of
+``--atoms`` atoms per frame and about ``--dump-mb`` MB is generated with numpy in a
+temporary directory and read, with the page cache warm (one ``cat`` first), by
+``cat FILE > /dev/null``, by ``granflow.postproc.dump.iter_frames`` and by pandas' C
+parser in two ways (see ``PANDAS_NOTES``).
+
+Results go to ``bench/results/bench.json`` (``bench-quick.json`` with ``--quick``),
+written atomically, and a table is printed. Run from the repository root:
+
+    python bench/run_bench.py            # full run, ~2 min on 2 cores
+    python bench/run_bench.py --quick    # smoke run, ~10 s
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import io
+import itertools
+import json
+import math
+import os
+import platform
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from granflow import runner
+from granflow.decks import params as params_mod
+from granflow.decks import templater
+from granflow.engine_paths import available
+from granflow.io import atomic_write_text
+from granflow.postproc.dump import iter_frames
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS_DIR = ROOT / "bench" / "results"
+EXPERIMENT = "bench-box"
+ENGINES = ("lammps", "liggghts")
+LOOP = re.compile(
+    r"^Loop time of ([-+0-9.eE]+) on (\d+) procs for (\d+) steps with (\d+) atoms"
+)
+CREATED = re.compile(r"^Created (\d+) atoms")
+# Timing breakdown: LAMMPS "Pair    | min | avg | max | %varavg | %total",
+# LIGGGHTS 3.8 "Pair  time (%) = 0.078 (45.1)".
+BREAKDOWN_LAMMPS = re.compile(r"^(\w+)\s*\|[^|]*\|\s*([-+0-9.eE]+)\s*\|.*\|\s*([-+0-9.eE]+)\s*$")
+BREAKDOWN_LIGGGHTS = re.compile(r"^(\w+)\s+time \(%\) = ([-+0-9.eE]+) \(([-+0-9.eE]+)\)")
+SECTION_NAMES = {"Outpt": "Output"}
+#: Cores busy with other processes above which the figures are flagged as disturbed.
+BUSY_WARN = 0.3
+# Columns of the generated dump, as granular dumps carry them.
+DUMP_COLUMNS = "id type x y z vx vy vz omegax omegay omegaz radius".split()
+DUMP_HEADER_LINES = 9  # TIMESTEP(2) + NUMBER OF ATOMS(2) + BOX BOUNDS(4) + ATOMS(1)
+PANDAS_NOTES = {
+    "pandas per frame": (
+        "streams like iter_frames: the 9 header lines by readline, the atom block as "
+        "natoms raw lines (itertools.islice on a binary handle, joined), parsed by "
+        "pandas.read_csv(BytesIO(block), sep=' ', header=None, engine='c', "
+        "dtype=float64) and split into float64 column arrays; no validation"
+    ),
+    "pandas whole file": (
+        "one pandas.read_csv(path, sep=' ', header=None, engine='c', dtype=float64, "
+        "skiprows=<set of every header line>) over the whole file, the layout (9 header "
+        "lines, fixed atom count) known in advance; all frames in memory at once; no "
+        "validation. pandas tests every line against the skip set, which makes this "
+        "slower than the per-frame way"
+    ),
+}
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+# --------------------------------------------------------------------------------------
+# (a) engines
+# --------------------------------------------------------------------------------------
+
+
+def parse_log(path: Path) -> dict[str, Any]:
+    """The last ``Loop time`` line, its timing breakdown, the thermo atom counts after it."""
+    lines = path.read_text(errors="replace").splitlines()
+    loops = [(i, LOOP.match(line)) for i, line in enumerate(lines)]
+    loops = [(i, m) for i, m in loops if m]
+    if not loops:
+        raise RuntimeError(f"{path}: no 'Loop time' line")
+    i_loop, m = loops[-1]
+    out: dict[str, Any] = {
+        "loop_time_s": float(m.group(1)),
+        "procs": int(m.group(2)),
+        "steps": int(m.group(3)),
+        "atoms": int(m.group(4)),
+        "loops": [
+            {"loop_time_s": float(g.group(1)), "procs": int(g.group(2)),
+             "steps": int(g.group(3)), "atoms": int(g.group(4))} for _, g in loops
+        ],
+        "created": [int(c.group(1)) for c in map(CREATED.match, lines) if c],
+    }
+    # thermo rows of the last run: between its "Step ..." header and the Loop line
+    start = max((i for i in range(i_loop) if lines[i].split()[:1] == ["Step"]), default=None)
+    atoms = []
+    if start is not None:
+        heads = lines[start].split()
+        col = heads.index("Atoms") if "Atoms" in heads else None
+        for line in lines[start + 1:i_loop]:
+            parts = line.split()
+            if col is not None and len(parts) == len(heads) and parts[0].isdigit():
+                atoms.append(int(float(parts[col])))
+    out["thermo_atoms_min"] = min(atoms) if atoms else None
+    out["thermo_atoms_max"] = max(atoms) if atoms else None
+    breakdown = {}
+    for line in lines[i_loop + 1:i_loop + 40]:
+        b = BREAKDOWN_LAMMPS.match(line) or BREAKDOWN_LIGGGHTS.match(line)
+        if b and b.group(1) not in ("Section",):
+            name = SECTION_NAMES.get(b.group(1), b.group(1))
+            breakdown[name] = {"avg_time_s": float(b.group(2)), "percent": float(b.group(3))}
+        if line.startswith("Nlocal"):
+            break
+    out["breakdown"] = breakdown
+    return out
+
+
+def check_atoms(info: dict[str, Any], natoms: int, where: str) -> None:
+    """Raise if the run lost (or gained) grains."""
+    counts = [info["thermo_atoms_min"], info["thermo_atoms_max"], *info["created"],
+              *(loop["atoms"] for loop in info["loops"])]
+    bad = [c for c in counts if c is not None and c != natoms]
+    if bad:
+        raise RuntimeError(f"{where}: atom count changed: expected {natoms}, log shows {bad}")
+
+
+def settled_state(dump: Path, d: float, box: tuple[float, ...]) -> dict[str, Any]:
+    """Contacts per grain, bulk packing fraction and mean vx of the last dump frame."""
+    from scipy.spatial import cKDTree
+
+    frame = None
+    for frame in iter_frames(dump):
+        pass
+    if frame is None:  # pragma: no cover - iter_frames raises on an empty file
+        return {}
+    x = np.c_[frame["x"], frame["y"], frame["z"]]
+    L, W = box[1] - box[0], box[3] - box[2]
+    x[:, 0] = np.mod(x[:, 0] - box[0], L)  # periodic along x
+    far = 1e3 * (1.0 + float(np.abs(x).max()))  # no wrap across y and z
+    tree = cKDTree(x, boxsize=[L, far, far])
+    contacts = 2 * len(tree.query_pairs(d)) / len(x)
+    z_top = float(np.percentile(x[:, 2], 99))
+    lo, hi = d, z_top - 2 * d  # a slab away from the base and the free surface
+    inside = np.count_nonzero((x[:, 2] > lo) & (x[:, 2] < hi))
+    phi = inside * math.pi / 6 * d**3 / (L * W * (hi - lo)) if hi > lo else float("nan")
+    return {
+        "timestep": frame.timestep,
+        "atoms": frame.natoms,
+        "contacts_per_grain": round(contacts, 3),
+        "packing_fraction_bulk": round(phi, 4),
+        "height_d": round(z_top / d, 2),
+        "mean_vx_m_s": round(float(frame["vx"].mean()), 4),
+    }
+
+
+def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
+                 t_settle: float | None, work: Path) -> dict[str, Any]:
+    """Settle once, then ``repeat`` timed runs per rank count from the settled restart."""
+    base: dict[str, Any] = {} if t_settle is None else {"t_settle": t_settle}
+    p0 = params_mod.resolve(EXPERIMENT, base, engine=engine)
+    dt = p0["dt"]
+    timed = {**base, "t_end": (steps - 0.5) * dt}  # ceil(t_end / dt) = steps
+    p_timed = params_mod.resolve(EXPERIMENT, timed, engine=engine)
+    plan = templater.run_plan(p_timed)
+    if plan["timed_steps"] != steps:  # pragma: no cover - rounding guard
+        raise RuntimeError(f"asked for {steps} steps, the recipe gives {plan['timed_steps']}")
+    natoms = plan["natoms"]
+    result: dict[str, Any] = {
+        "experiment": EXPERIMENT,
+        "natoms": natoms,
+        "lattice": list(plan["lattice"]),
+        "dt_s": dt,
+        "settle_steps": plan["settle_steps"],
+        "timed_steps": steps,
+        "parameters": p_timed.values,
+    }
+    root = work / engine
+    restart = None
+    if plan["settle_steps"] > 0:
+        settle_dir = root / "settle"
+        p_settle = params_mod.resolve(EXPERIMENT, {**base, "t_end": 0.5 * dt}, engine=engine)
+        templater.write_run_dir(p_settle, engine, settle_dir)
+        np_settle = max(ranks)
+        log(f"  {engine}: settling {natoms} grains for {plan['settle_steps']} steps "
+            f"on {np_settle} rank(s) ...")
+        rec = runner.run(settle_dir, np=np_settle, progress=False)
+        info = parse_log(settle_dir / rec["log"])
+        check_atoms(info, natoms, f"{engine} settling run")
+        restarts = sorted((settle_dir / templater.RESTART_DIR).glob(f"restart.*.{engine}"))
+        if not restarts:
+            raise RuntimeError(f"{settle_dir}: the settling run wrote no restart file")
+        restart = restarts[-1]
+        state = settled_state(settle_dir / templater.DUMP_FILE, p_timed["d"], plan["box"])
+        result["engine_version"] = rec["engine_version"]
+        result["settle"] = {
+            "np": np_settle, "wall_time_s": rec["wall_time_s"],
+            "loop_time_s": info["loops"][0]["loop_time_s"],
+            "steps": info["loops"][0]["steps"],
+            "state": state,
+        }
+        log(f"  {engine}: settled in {rec['wall_time_s']:.1f} s: "
+            f"{state['contacts_per_grain']:.2f} contacts/grain, bulk packing fraction "
+            f"{state['packing_fraction_bulk']:.3f}, mean vx {state['mean_vx_m_s']:.3f} m/s")
+    per_np: dict[int, list[dict[str, Any]]] = {n: [] for n in ranks}
+    for rep in range(repeat):
+        for n in ranks:
+            run_dir = root / f"np{n}-{rep}"
+            templater.write_run_dir(p_timed, engine, run_dir)
+            if restart is not None:
+                (run_dir / templater.RESTART_DIR).mkdir()
+                shutil.copy2(restart, run_dir / templater.RESTART_DIR / restart.name)
+            with OtherLoad() as other:
+                rec = runner.run(run_dir, np=n, resume=restart is not None, progress=False)
+            info = parse_log(run_dir / rec["log"])
+            where = f"{engine} np={n} run {rep + 1}"
+            check_atoms(info, natoms, where)
+            if info["procs"] != n or info["steps"] != steps:
+                raise RuntimeError(f"{where}: log says {info['procs']} procs, "
+                                   f"{info['steps']} steps; expected {n}, {steps}")
+            pst = info["atoms"] * info["steps"] / info["loop_time_s"]
+            result.setdefault("engine_version", rec["engine_version"])
+            per_np[n].append({
+                "particle_steps_per_s": pst,
+                "loop_time_s": info["loop_time_s"],
+                "wall_time_s": rec["wall_time_s"],
+                "atoms": info["atoms"],
+                "steps": info["steps"],
+                "breakdown": info["breakdown"],
+                "other_process_cores": other.cores,
+                "warnings": [w for w in rec["warnings"] if "different # of processors" not in w],
+            })
+            log(f"  {engine}: np={n} run {rep + 1}/{repeat}: {pst:.3g} particle-steps/s "
+                f"(loop {info['loop_time_s']:.2f} s, wall {rec['wall_time_s']:.2f} s, "
+                f"other processes {other.cores} cores)")
+    result["ranks"] = {}
+    for n, runs in per_np.items():
+        vals = [r["particle_steps_per_s"] for r in runs]
+        pair = [r["breakdown"].get("Pair", {}).get("percent") for r in runs]
+        pair = [x for x in pair if x is not None]
+        others = [r["other_process_cores"] for r in runs if r["other_process_cores"] is not None]
+        result["ranks"][str(n)] = {
+            "np": n,
+            "best_particle_steps_per_s": max(vals),
+            "median_particle_steps_per_s": statistics.median(vals),
+            "per_core_particle_steps_per_s": max(vals) / n,
+            "disturbed_runs": sum(1 for x in others if x > BUSY_WARN),
+            "other_process_cores_max": max(others) if others else None,
+            "pair_percent_median": statistics.median(pair) if pair else None,
+            "runs": runs,
+        }
+    r = result["ranks"]
+    if "1" in r and "2" in r:
+        result["speedup_2_vs_1"] = (
+            r["2"]["best_particle_steps_per_s"] / r["1"]["best_particle_steps_per_s"]
+        )
+    return result
+
+
+# --------------------------------------------------------------------------------------
+# (b) dump reading
+# --------------------------------------------------------------------------------------
+
+
+def write_dump(path: Path, target_bytes: int, natoms: int, seed: int = 1) -> dict[str, Any]:
+    """A LAMMPS-style text dump of about ``target_bytes``, every frame different."""
+    rng = np.random.default_rng(seed)
+    fmt = "%d %d" + " %g" * (len(DUMP_COLUMNS) - 2)  # LAMMPS's default: ints %d, floats %g
+    box = ((0.0, 0.168), (0.0, 0.08), (0.0, 0.3))
+    table = np.empty((natoms, len(DUMP_COLUMNS)))
+    table[:, 1] = 1
+    table[:, 11] = 0.004
+    written, frames = 0, 0
+    with open(path, "w") as fh:
+        while written < target_bytes:
+            table[:, 0] = rng.permutation(natoms) + 1  # engines do not sort
+            for k, (lo, hi) in enumerate(box):
+                table[:, 2 + k] = lo + (hi - lo) * rng.random(natoms)
+            table[:, 5:8] = 0.1 * rng.standard_normal((natoms, 3))
+            table[:, 8:11] = 10.0 * rng.standard_normal((natoms, 3))
+            head = [f"ITEM: TIMESTEP\n{frames * 1000}\nITEM: NUMBER OF ATOMS\n{natoms}\n",
+                    "ITEM: BOX BOUNDS pp ff ff\n"]
+            head += [f"{lo:.16e} {hi:.16e}\n" for lo, hi in box]
+            head.append("ITEM: ATOMS " + " ".join(DUMP_COLUMNS) + "\n")
+            text = "".join(head) + "\n".join([fmt % tuple(r) for r in table.tolist()]) + "\n"
+            fh.write(text)
+            written += len(text)  # ASCII: characters = bytes
+            frames += 1
+    return {"frames": frames, "atoms_per_frame": natoms, "bytes": path.stat().st_size}
+
+
+def read_cat(path: Path) -> None:
+    subprocess.run(f"cat '{path}' > /dev/null", shell=True, check=True)
+
+
+def read_granflow(path: Path) -> list[np.ndarray]:
+    first = None
+    for frame in iter_frames(path):
+        if first is None:
+            first = [frame[c] for c in DUMP_COLUMNS]
+    return first
+
+
+def read_pandas_per_frame(path: Path) -> list[np.ndarray]:
+    import pandas as pd
+
+    first = None
+    with open(path, "rb") as fh:
+        while True:
+            head = list(itertools.islice(fh, DUMP_HEADER_LINES))
+            if not head:
+                break
+            natoms = int(head[3])
+            block = b"".join(itertools.islice(fh, natoms))
+            df = pd.read_csv(io.BytesIO(block), sep=" ", header=None, engine="c",
+                             dtype=np.float64)
+            cols = [df[c].to_numpy() for c in df.columns]
+            if first is None:
+                first = cols
+    return first
+
+
+def read_pandas_whole(path: Path, frames: int, natoms: int) -> list[np.ndarray]:
+    import pandas as pd
+
+    per = DUMP_HEADER_LINES + natoms
+    skip = {k * per + j for k in range(frames) for j in range(DUMP_HEADER_LINES)}
+    df = pd.read_csv(path, sep=" ", header=None, engine="c", dtype=np.float64, skiprows=skip)
+    if len(df) != frames * natoms:
+        raise RuntimeError(f"pandas read {len(df)} rows, expected {frames * natoms}")
+    return [df[c].to_numpy()[:natoms] for c in df.columns]
+
+
+def dump_bench(mb: float, natoms: int, repeat: int, work: Path) -> dict[str, Any]:
+    path = work / "bench.dump"
+    log(f"  generating a ~{mb:g} MB dump of {natoms} atoms per frame ...")
+    t0 = time.perf_counter()
+    meta = write_dump(path, int(mb * 1e6), natoms)
+    meta["generate_s"] = round(time.perf_counter() - t0, 2)
+    size_mb = meta["bytes"] / 1e6
+    log(f"  {size_mb:.1f} MB, {meta['frames']} frames, generated in {meta['generate_s']:.1f} s")
+    read_cat(path)  # warm the page cache (it is warm after writing too, unless evicted)
+    readers: dict[str, Callable[[], Any]] = {
+        "cat > /dev/null": lambda: read_cat(path),
+        "granflow iter_frames": lambda: read_granflow(path),
+    }
+    try:
+        import pandas
+
+        meta["pandas_version"] = pandas.__version__
+        readers["pandas per frame"] = lambda: read_pandas_per_frame(path)
+        readers["pandas whole file"] = lambda: read_pandas_whole(path, meta["frames"], natoms)
+    except ImportError:
+        meta["pandas_version"] = None
+        log("  pandas is not installed: its readers are skipped (pip install pandas)")
+    times: dict[str, list[float]] = {name: [] for name in readers}
+    others: dict[str, list[float | None]] = {name: [] for name in readers}
+    firsts: dict[str, Any] = {}
+    for rep in range(repeat):
+        for name, fn in readers.items():
+            with OtherLoad() as other:
+                t0 = time.perf_counter()
+                got = fn()
+                times[name].append(time.perf_counter() - t0)
+            others[name].append(other.cores)
+            if rep == 0 and got is not None:
+                firsts[name] = got
+            log(f"  {name}: {size_mb / times[name][-1]:.1f} MB/s "
+                f"({times[name][-1]:.2f} s, {rep + 1}/{repeat})")
+    # every Python reader must have read the same numbers
+    ref = firsts.get("granflow iter_frames")
+    agree = {}
+    for name, cols in firsts.items():
+        agree[name] = bool(ref is not None and len(cols) == len(ref)
+                           and all(np.array_equal(a, b) for a, b in zip(cols, ref)))
+    out: dict[str, Any] = {**meta, "mb": size_mb, "readers": {}}
+    for name, ts in times.items():
+        out["readers"][name] = {
+            "best_mb_s": size_mb / min(ts),
+            "median_mb_s": size_mb / statistics.median(ts),
+            "times_s": [round(t, 4) for t in ts],
+            "other_process_cores": others[name],
+            "first_frame_matches_granflow": agree.get(name),
+            "method": PANDAS_NOTES.get(name, {
+                "cat > /dev/null": "coreutils cat of the whole file, in a shell, to /dev/null",
+                "granflow iter_frames": "for frame in iter_frames(path): ... (all columns "
+                                        "parsed to float64, every frame validated)",
+            }.get(name, "")),
+        }
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# report
+# --------------------------------------------------------------------------------------
+
+
+def fmt_rate(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def print_tables(res: dict[str, Any]) -> None:
+    eng = res.get("engines") or {}
+    if eng:
+        any_ = next(e for e in eng.values() if "ranks" in e)
+        print()
+        print(f"Engine throughput: {EXPERIMENT}, {any_['natoms']} grains, "
+              f"{any_['timed_steps']} timed steps after {any_['settle_steps']} settling steps, "
+              f"dt = {any_['dt_s']:.3g} s; particle-steps/s from the 'Loop time' line, "
+              f"best and median of {res['args']['repeat']} run(s); speedup from the best; "
+              f"disturbed: runs during which other processes kept > {BUSY_WARN} core busy")
+        head = f"{'engine':<9} {'ranks':>5} {'best':>10} {'median':>10} {'best/core':>10} " \
+               f"{'pair %':>7} {'speedup':>8} {'disturbed':>10}"
+        print(head)
+        print("-" * len(head))
+        for name, e in eng.items():
+            if "ranks" not in e:
+                print(f"{name:<9} skipped: {e.get('skipped')}")
+                continue
+            for n, r in e["ranks"].items():
+                sp = f"{e['speedup_2_vs_1']:.2f}x" if n == "2" and "speedup_2_vs_1" in e else ""
+                pair = f"{r['pair_percent_median']:.0f}" if r["pair_percent_median"] else ""
+                dist = f"{r['disturbed_runs']}/{len(r['runs'])}"
+                print(f"{name:<9} {n:>5} {fmt_rate(r['best_particle_steps_per_s']):>10} "
+                      f"{fmt_rate(r['median_particle_steps_per_s']):>10} "
+                      f"{fmt_rate(r['per_core_particle_steps_per_s']):>10} {pair:>7} {sp:>8} "
+                      f"{dist:>10}")
+        for name, e in eng.items():
+            st = e.get("settle", {}).get("state")
+            if st:
+                print(f"  {name} settled block: {st['contacts_per_grain']:.2f} contacts/grain, "
+                      f"bulk packing fraction {st['packing_fraction_bulk']:.3f}, "
+                      f"height {st['height_d']:.1f} d, mean vx {st['mean_vx_m_s']:.3f} m/s")
+    dump = res.get("dump")
+    if dump:
+        print()
+        print(f"Dump reading: {dump['mb']:.1f} MB (10^6 bytes), {dump['frames']} frames x "
+              f"{dump['atoms_per_frame']} atoms x {len(DUMP_COLUMNS)} columns, warm page cache, "
+              f"{len(next(iter(dump['readers'].values()))['times_s'])} run(s) each")
+        g = dump["readers"]["granflow iter_frames"]["best_mb_s"]
+        head = f"{'reader':<22} {'best MB/s':>10} {'median MB/s':>12} {'vs granflow':>12} " \
+               f"{'same values':>12} {'disturbed':>10}"
+        print(head)
+        print("-" * len(head))
+        for name, r in dump["readers"].items():
+            same = r["first_frame_matches_granflow"]
+            same = "" if same is None else ("yes" if same else "NO")
+            oth = [x for x in r["other_process_cores"] if x is not None]
+            dist = f"{sum(1 for x in oth if x > BUSY_WARN)}/{len(r['times_s'])}"
+            print(f"{name:<22} {r['best_mb_s']:>10.1f} {r['median_mb_s']:>12.1f} "
+                  f"{r['best_mb_s'] / g:>11.2f}x {same:>12} {dist:>10}")
+    print()
+
+
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: --steps 1000 --settle 0.02 --dump-mb 50 --repeat 1 "
+                         "(figures not comparable with a full run)")
+    ap.add_argument("--steps", type=int, help="timed steps per engine run (default 5000)")
+    ap.add_argument("--settle", type=float, metavar="SECONDS",
+                    help="t_settle of the settling run (default: the experiment's, 0.15 s)")
+    ap.add_argument("--ranks", default="1,2", help="MPI rank counts, comma-separated (default 1,2)")
+    ap.add_argument("--engines", default=",".join(ENGINES), help="default lammps,liggghts")
+    ap.add_argument("--repeat", type=int, help="timed repeats of each measurement (default 3)")
+    ap.add_argument("--dump-mb", type=float, help="size of the generated dump in MB (default 500)")
+    ap.add_argument("--atoms", type=int, default=60000, help="atoms per dump frame (default 60000)")
+    ap.add_argument("--no-engines", action="store_true", help="skip (a)")
+    ap.add_argument("--no-dump", action="store_true", help="skip (b)")
+    ap.add_argument("--out", type=Path,
+                    help="result file (default bench/results/bench.json, bench-quick.json with --quick)")
+    ap.add_argument("--tmpdir", type=Path, help="where the run directories and the dump go")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary directory")
+    args = ap.parse_args(argv)
+    quick = {"steps": 1000, "settle": 0.02, "dump_mb": 50.0, "repeat": 1}
+    full = {"steps": 5000, "settle": None, "dump_mb": 500.0, "repeat": 3}
+    for key, value in (quick if args.quick else full).items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    if args.steps < 1 or args.repeat < 1 or args.dump_mb <= 0 or args.atoms < 1:
+        ap.error("--steps, --repeat, --atoms must be >= 1 and --dump-mb > 0")
+    ranks = sorted({int(x) for x in args.ranks.split(",") if x.strip()})
+    engines = [e.strip() for e in args.engines.split(",") if e.strip()]
+    for e in engines:
+        if e not in ENGINES:
+            ap.error(f"unknown engine {e!r}; known: {', '.join(ENGINES)}")
+    out = args.out or RESULTS_DIR / ("bench-quick.json" if args.quick else "bench.json")
+
+    started = time.perf_counter()
+    res: dict[str, Any] = {
+        "benchmark": "granflow bench/run_bench.py",
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "host": platform.node(),
+        "cpus": os.cpu_count(),
+        "cpu_model": _cpu_model(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "git_commit": git_commit(),
+        "quick": args.quick,
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "loadavg_start": _loadavg(),
+        "busy_cores_start": _busy_cores(),
+    }
+    busy = res["busy_cores_start"]
+    if busy is not None and busy > BUSY_WARN:
+        log(f"warning: {busy:.2f} cores busy before starting: other processes share the "
+            "cores and will lower the figures (2 ranks most)")
+    work = Path(tempfile.mkdtemp(prefix="granflow-bench.", dir=args.tmpdir))
+    try:
+        if not args.no_engines:
+            res["engines"] = {}
+            for engine in engines:
+                if not available(engine):
+                    res["engines"][engine] = {"skipped": f"{engine} is not installed"}
+                    log(f"(a) {engine}: not installed, skipped")
+                    continue
+                log(f"(a) {engine}: {args.steps} timed steps x ranks {ranks} x {args.repeat}")
+                res["engines"][engine] = engine_bench(
+                    engine, ranks, args.steps, args.repeat, args.settle, work)
+        if not args.no_dump:
+            log(f"(b) dump reading, {args.repeat} run(s) per reader")
+            res["dump"] = dump_bench(args.dump_mb, args.atoms, args.repeat, work)
+    finally:
+        if args.keep:
+            log(f"kept {work}")
+        else:
+            shutil.rmtree(work, ignore_errors=True)
+    res["total_wall_s"] = round(time.perf_counter() - started, 1)
+    res["loadavg_end"] = _loadavg()
+    res["busy_cores_end"] = _busy_cores()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, json.dumps(res, indent=2, default=_json_default) + "\n")
+    print_tables(res)
+    busy = [b for b in (res["busy_cores_start"], res["busy_cores_end"]) if b is not None]
+    busy += [run["other_process_cores"] or 0.0 for e in (res.get("engines") or {}).values()
+             for r in e.get("ranks", {}).values() for run in r["runs"]]
+    busy += [x or 0.0 for r in (res.get("dump") or {}).get("readers", {}).values()
+             for x in r["other_process_cores"]]
+    if busy and max(busy) > BUSY_WARN:
+        print(f"warning: other processes kept up to {max(busy):.2f} cores busy during the "
+              "benchmark: the figures of the disturbed runs are low (rerun on a quiet machine)")
+    print(f"total {res['total_wall_s']:.0f} s; results in {out}")
+    return 0
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, tuple):
+        return list(x)
+    raise TypeError(f"not JSON serializable: {type(x)}")
+
+
+def _busy_jiffies() -> int | None:
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):  # pragma: no cover - not on Linux
+        return None
+    return sum(fields[:8]) - fields[3] - (fields[4] if len(fields) > 4 else 0)
+
+
+class OtherLoad:
+    """Cores kept busy by processes other than this script and its children, over a span.
+
+    All-CPU busy time from /proc/stat, less this process's and its finished children's CPU
+    time (getrusage; the engines and their MPI launchers are waited for, so they count).
+    """
+
+    def __enter__(self) -> "OtherLoad":
+        self.j0, self.t0, self.c0 = _busy_jiffies(), time.monotonic(), _own_cpu()
+        self.cores: float | None = None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        j1, t1, c1 = _busy_jiffies(), time.monotonic(), _own_cpu()
+        if self.j0 is None or j1 is None or t1 <= self.t0:
+            return
+        busy = (j1 - self.j0) / os.sysconf("SC_CLK_TCK")
+        self.cores = round(max(0.0, busy - (c1 - self.c0)) / (t1 - self.t0), 2)
+
+
+def _own_cpu() -> float:
+    import resource
+
+    total = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        r = resource.getrusage(who)
+        total += r.ru_utime + r.ru_stime
+    return total
+
+
+def _busy_cores(seconds: float = 1.0) -> float | None:
+    """How many cores other processes keep busy, from /proc/stat over ``seconds``."""
+    def sample() -> tuple[int, int]:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+        return sum(fields[:8]) - idle, sum(fields[:8])
+
+    try:
+        b0, t0 = sample()
+        time.sleep(seconds)
+        b1, t1 = sample()
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not on Linux
+        return None
+    return round((b1 - b0) / max(1, t1 - t0) * (os.cpu_count() or 1), 2)
+
+
+def _loadavg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # pragma: no cover - not on Linux
+        return None
+
+
+def _cpu_model() -> str | None:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+if __name__ == "__main__":
+    sys.exit(main())
