@@ -15,7 +15,7 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-ENGINES = ("lammps", "liggghts")
+from granflow.decks.engines import ENGINES
 
 
 class EngineNotFound(RuntimeError):

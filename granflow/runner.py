@@ -21,7 +21,7 @@ import signal
 import subprocess
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -55,12 +55,9 @@ class _Follow:
 
     version: str = ""
     last_step: int | None = None
-    errors: list[str] | None = None
-    warnings: list[str] | None = None
-    tail: deque | None = None
-
-    def __post_init__(self) -> None:
-        self.errors, self.warnings, self.tail = [], [], deque(maxlen=40)
+    errors: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    tail: deque = field(default_factory=lambda: deque(maxlen=40))
 
     def feed(self, line: str, engine: str) -> int | None:
         self.tail.append(line)
