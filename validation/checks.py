@@ -129,14 +129,18 @@ def _faster(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return {**overrides, "v0": 10 * base}
 
 
-def _column_only(overrides: Mapping[str, Any]) -> dict[str, Any]:
-    keys = set(params_mod.load_experiment("newton-column").keys)
+def _keys_of(experiment: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The overrides that ``experiment`` accepts (e.g. ``mu_wall`` is not the column's)."""
+    keys = set(params_mod.load_experiment(experiment).keys)
     return {k: v for k, v in overrides.items() if k in keys}
+
+
+def _column_only(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    return _keys_of("newton-column", overrides)
 
 
 def _collision_only(overrides: Mapping[str, Any]) -> dict[str, Any]:
-    keys = set(params_mod.load_experiment("binary-collision").keys)
-    return {k: v for k, v in overrides.items() if k in keys}
+    return _keys_of("binary-collision", overrides)
 
 
 Check = Callable[[str, Mapping[str, Any], Path], list[CheckResult]]
@@ -156,8 +160,8 @@ def check_inputs(overrides: Mapping[str, Any], engines: Iterable[str]) -> None:
 
     A key must belong to at least one of the validation experiments.
     """
-    known = set(params_mod.load_experiment("binary-collision").keys) | set(
-        params_mod.load_experiment("newton-column").keys)
+    known = {k for e in ("binary-collision", "newton-column")
+             for k in params_mod.load_experiment(e).keys}
     for key in overrides:
         if key not in known:
             raise params_mod.ParameterError(
