@@ -18,26 +18,50 @@ from typing import Any
 from .params import Params
 
 ENGINES = ("lammps", "liggghts")
-#: Atom types: grains are type 1; LIGGGHTS walls need a type of their own for their material.
-GRAIN_TYPE, WALL_TYPE = 1, 2
+#: Default atom types: 1 = grains, 2 = walls (LIGGGHTS walls need a type for their material).
+DEFAULT_MATERIALS = ("grain", "wall")
+#: Materials a type may have: grains (free or frozen base grains) touch each other with μ
+#: (μ_G/G); side walls with μ_wall (μ_G/P); a smooth base with μ (a frictional floor).
+MATERIALS = ("grain", "wall", "base")
 
 
-def contact_context(p: Params, engine: str) -> dict[str, Any]:
-    """Numbers the contact-model include of each engine needs."""
+def pair_friction(a: str, b: str, mu: float, mu_wall: float) -> float:
+    """Friction of a contact between two materials."""
+    if "wall" in (a, b):
+        return mu_wall
+    return mu
+
+
+def contact_context(p: Params, engine: str,
+                    materials: tuple[str, ...] = DEFAULT_MATERIALS) -> dict[str, Any]:
+    """Numbers the contact-model macros of each engine need.
+
+    ``materials`` gives each atom type's material, type 1 first. LAMMPS uses only the grain
+    types (walls are fixes with their own friction); LIGGGHTS reads every type-pair
+    property as a matrix over all types, walls included.
+    """
     if engine not in ENGINES:
         raise ValueError(f"engine = {engine!r}: must be one of {', '.join(ENGINES)}")
+    bad = [m for m in materials if m not in MATERIALS]
+    if bad:
+        raise ValueError(f"unknown material {bad[0]!r}; known: {', '.join(MATERIALS)}")
     gamma_n = p.derived["gamma_n"]
     gamma_t = p.values.get("gamma_t", 0.0)
+    mu = p.values.get("mu", 0.0)
+    mu_wall = p.values.get("mu_wall", mu)
     ctx = {
         "kn": p["kn"],
         "kt": p.derived["kt"],
         "gamma_n": gamma_n,
         "gamma_t": gamma_t,
-        "mu": p.values.get("mu", 0.0),
-        "mu_wall": p.values.get("mu_wall", p.values.get("mu", 0.0)),
+        "mu": mu,
+        "mu_wall": mu_wall,
         "history": p.values.get("tangential", "coulomb") == "spring",
-        "grain_type": GRAIN_TYPE,
-        "wall_type": WALL_TYPE,
+        "ntypes": len(materials),
+        "grain_type": materials.index("grain") + 1,
+        "wall_type": materials.index("wall") + 1 if "wall" in materials else None,
+        "base_type": materials.index("base") + 1 if "base" in materials else None,
+        "friction_matrix": [pair_friction(a, b, mu, mu_wall) for a in materials for b in materials],
     }
     if engine == "lammps":
         ctx["xgammat"] = gamma_t / gamma_n if gamma_n > 0 else 0.0

@@ -95,6 +95,14 @@ SPECS: dict[str, Spec] = {
     "W": Spec("length", "m", "channel width between side walls"),
     "L": Spec("length", "m", "cell or channel length along the flow"),
     "phi": Spec("angle", "deg", "inclination", 0.0, False, 90.0, True),
+    # periodic SSH cell (§5.2.2)
+    "base": Spec("choice", "", "base: fixed grains every 1.25 d, or a flat frictional floor",
+                 choices=("rough", "smooth")),
+    "rotation": Spec("bool", "", "grains rotate (false: blocked rotation, §6.2.3)"),
+    "init": Spec("choice", "", "initial procedure (§5.2.2)",
+                 choices=("lattice_rest", "lattice_velocity", "settle_tilt")),
+    "dump_dt": _pos("s", "simulated time between dump frames"),
+    "series_dt": _pos("s", "simulated time between time-series samples (KE, flow rate)"),
 }
 
 #: Pairs of which a parameter set gives exactly one.

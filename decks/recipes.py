@@ -129,3 +129,78 @@ RECIPES: dict[str, Recipe] = {
     "newton_column": newton_column,
     "bench_box": bench_box,
 }
+
+
+#: Time series (kinetic energies, Σ v_x) written by the flow experiments; a resumed run
+#: writes ``series.<step>.dat`` beside it.
+SERIES_FILE = "series.dat"
+#: Start lattice spacing of the periodic SSH cell, in d; sites are jittered (a plain cubic
+#: lattice keeps exact rows and never relaxes into a 3D packing).
+SSH_LATTICE, SSH_JITTER = 1.1, 0.1
+#: Rough base: fixed grains of diameter d every 1.25 d (thesis §6.2.2).
+BASE_SPACING = 1.25
+
+
+def ssh_periodic(p: Params) -> dict[str, Any]:
+    """The periodic SSH cell of §5.2.2 in the thesis's axes.
+
+    x along the flow (periodic, length L), y normal to the base (base at y = 0), z across
+    the channel between side walls at z = 0 and z = W; gravity g (sin φ, −cos φ, 0).
+    The rough base is a square grid of fixed grains centred at y = 0 with spacing as close
+    to 1.25 d as tiles L and W; a flat floor at y = −d/2 backs it. The smooth base is a
+    flat frictional floor at y = 0 (friction μ). N grains start on a jittered simple cubic
+    lattice above the base: at rest (``lattice_rest``), moving at v0 along x
+    (``lattice_velocity``), or left to settle for t_settle under vertical gravity before
+    the tilt (``settle_tilt``).
+    """
+    d, dt, L, W = p["d"], p["dt"], p["L"], p["W"]
+    g, phi = p.values.get("g", 9.81), math.radians(p["phi"])
+    nx = max(1, math.floor(L / (SSH_LATTICE * d) * (1 + 1e-12)))
+    a = L / nx
+    if a < d:
+        raise ParameterError(f"L = {p.given['L']}: shorter than one grain diameter")
+    nz = math.floor((W - d) / a * (1 + 1e-12)) + 1
+    z0 = (W - (nz - 1) * a) / 2
+    ny = max(1, math.ceil(p["N"] / (nx * nz)))
+    rough = p.values.get("base", "rough") == "rough"
+    y_start = (1.0 if rough else 0.5) * d + 0.5 * a
+    top = y_start + ny * a
+    base = []
+    if rough:
+        bx = max(1, round(L / (BASE_SPACING * d)))
+        bz = max(1, round(W / (BASE_SPACING * d)))
+        base = [((i + 0.5) * L / bx, 0.0, (k + 0.5) * W / bz) for i in range(bx) for k in range(bz)]
+    init = p.values.get("init", "lattice_rest")
+    settle = _steps(p["t_settle"], dt) if init == "settle_tilt" else 0
+    flow = _steps(p["t_end"], dt)
+    steps = settle + flow
+    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / 50) / dt))
+    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / 500) / dt))
+    return {
+        "materials": ("grain", "grain", "wall", "base"),  # flow, base grains, side walls, floor
+        "wall": True,
+        "rough": rough,
+        "box": (0.0, L, -d, 2.0 * top + 20 * d, 0.0, W),
+        "spacing": a,
+        "origin": (0.5, 0.5, (z0 / a) % 1.0),
+        "fill": (0.0, L, y_start - 0.5 * a, top - 0.5 * a, z0 - 0.5 * a, z0 + (nz - 0.5) * a),
+        "lattice": (nx, ny, nz),
+        "n_flow": nx * ny * nz,
+        "jitter": SSH_JITTER * (a - d) / 2,
+        "base_grains": base,
+        "gravity_tilted": (math.sin(phi), -math.cos(phi), 0.0),  # unit vectors
+        "gravity_vertical": (0.0, -1.0, 0.0),
+        "g": g,
+        "init": init,
+        "settle_steps": settle,
+        "flow_steps": flow,
+        "steps": steps,
+        "dump_every": p.values.get("dump_every", dump_every),
+        "series_every": series_every,
+        "series_file": SERIES_FILE,
+        "thermo_every": p.values.get("thermo_every", max(1, steps // 200)),
+        "rotation": p.values.get("rotation", True),
+    }
+
+
+RECIPES["ssh_periodic"] = ssh_periodic

@@ -22,7 +22,7 @@ from typing import Any
 
 import jinja2
 
-from .engines import ENGINES, contact_context
+from .engines import DEFAULT_MATERIALS, ENGINES, contact_context
 from .params import Params, ParameterError
 from .recipes import RECIPES
 
@@ -69,8 +69,13 @@ def run_plan(p: Params) -> dict[str, Any]:
     return plan
 
 
-def render(p: Params, engine: str, *, restart_file: str | None = None) -> str:
-    """The deck text for ``engine``; with ``restart_file`` a deck that resumes from it."""
+def render(p: Params, engine: str, *, restart_file: str | None = None,
+           restart_step: int | None = None) -> str:
+    """The deck text for ``engine``; with ``restart_file`` a deck that resumes from it.
+
+    A resumed deck writes its time series to ``series.<restart_step>.dat`` (LIGGGHTS's
+    ``fix ave/time`` cannot append), beside the first run's.
+    """
     if engine not in ENGINES:
         raise ParameterError(f"engine = {engine!r}: must be one of {', '.join(ENGINES)}")
     name = f"{engine}/{p.experiment.template}.in.j2"
@@ -81,8 +86,12 @@ def render(p: Params, engine: str, *, restart_file: str | None = None) -> str:
             f"experiment {p.experiment.name} has no {engine} deck (decks/templates/{name})"
         ) from None
     ctx: dict[str, Any] = {**p.values, **p.derived}
-    ctx.update(contact_context(p, engine))
-    ctx.update(run_plan(p))
+    plan = run_plan(p)
+    ctx.update(contact_context(p, engine, tuple(plan.get("materials", DEFAULT_MATERIALS))))
+    ctx.update(plan)
+    if restart_file and "series_file" in plan:
+        stem, _, ext = plan["series_file"].rpartition(".")
+        ctx["series_file"] = f"{stem}.{restart_step}.{ext}"
     ctx.update(
         experiment=p.experiment.name,
         engine=engine,

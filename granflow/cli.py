@@ -97,6 +97,54 @@ def cmd_dump_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _window(text: str | None) -> tuple[float, float] | None:
+    if not text:
+        return None
+    try:
+        t0, t1 = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise params_mod.ParameterError(f"--window {text!r}: expected T0:T1 in seconds") from None
+    if not t1 > t0 >= 0:
+        raise params_mod.ParameterError(f"--window {text!r}: needs 0 <= T0 < T1")
+    return t0, t1
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from granflow.postproc import ssh
+
+    a = ssh.analyze_run(args.run_dir, window=_window(args.window), steady_tol=args.steady_tol)
+    out = ssh.write_analysis(a, args.run_dir, plots=not args.no_plots)
+    r = a.record
+    h, w = r["flowing_thickness"], r["steady_window"]
+    print(f"{args.run_dir}: steady window t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s "
+          f"({w['frames']} frames)")
+    print(f"  Q = {r['flow_rate']['Q_particles_per_s']:.4g} grains/s, free surface "
+          f"{r['free_surface_d']:.1f} d, h = {h['h_d']:.2f} d (h/W = {h['h_over_W']:.3f}), "
+          f"V_mid/V_surface = {r['localisation_ratio']:.3g}")
+    if r["packing_fit"]:
+        pf = r["packing_fit"]
+        print(f"  nu0 = {pf['nu0']:.3f} ± {pf['nu0_err']:.3f}, lambda = {pf['lambda_d']:.2f} ± "
+              f"{pf['lambda_err_d']:.2f} d (lambda/W = {pf['lambda_over_W']:.2f}), "
+              f"n_c in the heap = {r['contacts_per_grain_heap']:.2f}")
+    print(f"  wrote {out}/")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from granflow.postproc.report import write_report
+
+    rep = write_report(args.run_dirs, args.output)
+    s = rep.get("ssh_equation")
+    if s:
+        print(f"SSH equation over {s['n']} runs: mu_i = {s['mu_i']:.3f} ± {s['mu_i_err']:.3f}, "
+              f"mu_w = {s['mu_w']:.3f} ± {s['mu_w_err']:.3f}")
+    for r in rep["runs"]:
+        extra = f", xi = {r['xi']:.2f} ({r['regime']})" if "xi" in r else ""
+        print(f"  {r['run']}: W = {r['W_d']:.3g}d, phi = {r['phi_deg']:g}, h/W = {r['h_over_W']:.3f}{extra}")
+    print(f"wrote {args.output}/report.md")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="granflow", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -129,22 +177,40 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--keep", metavar="DIR", help="keep the validation runs in DIR")
     s.set_defaults(func=cmd_validate)
 
+    s = sub.add_parser("analyze", help="profiles, h, ν fit, Q of a finished ssh-periodic run")
+    s.add_argument("run_dir")
+    s.add_argument("--window", metavar="T0:T1", help="average over this time window (s) "
+                   "instead of the detected steady window")
+    s.add_argument("--steady-tol", type=float, default=0.05, metavar="FRACTION",
+                   help="relative tolerance of the plateau test on E_c and Q (default 0.05)")
+    s.add_argument("--no-plots", action="store_true")
+    s.set_defaults(func=cmd_analyze)
+
+    s = sub.add_parser("report", help="SSH equation, ξ and Q(W) over several analysed runs")
+    s.add_argument("run_dirs", nargs="+")
+    s.add_argument("-o", "--output", default="report", help="output folder")
+    s.set_defaults(func=cmd_report)
+
     s = sub.add_parser("dump-info", help="frames, timesteps, atom counts and columns of a dump")
     s.add_argument("file")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_dump_info)
+
+
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from granflow.postproc.dump import DumpError
+    from granflow.postproc.series import SeriesError
+    from granflow.postproc.ssh import AnalysisError
     from granflow.runner import RunError
 
     try:
         return args.func(args)
-    except (params_mod.ParameterError, DumpError, RunError, EngineNotFound,
-            FileExistsError, FileNotFoundError) as exc:
+    except (params_mod.ParameterError, DumpError, RunError, EngineNotFound, AnalysisError,
+            SeriesError, FileExistsError, FileNotFoundError) as exc:
         print(f"granflow: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -133,7 +133,8 @@ def _resume_deck(run_dir: Path, rec: dict[str, Any]) -> tuple[str, int]:
     if p.values != rec["values"]:
         raise RunError(f"{run_dir}: the experiment file changed since this run was created; "
                        "cannot resume it with the same parameters", {})
-    text = templater.render(p, engine, restart_file=str(restart.relative_to(run_dir)))
+    text = templater.render(p, engine, restart_file=str(restart.relative_to(run_dir)),
+                           restart_step=step)
     name = f"{rec['deck']}.resume"
     atomic_write_text(run_dir / name, text)
     truncate_dump(run_dir / rec["run"]["dump_file"], step)

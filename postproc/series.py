@@ -1,0 +1,77 @@
+"""Time series written by the flow decks (``fix ave/time ... file series.dat``).
+
+Columns: TimeStep, c_ke (translational kinetic energy of the flowing grains, J),
+c_erot (rotational, J), c_vxsum (Σ v_x, m/s). A resumed run writes
+``series.<restart step>.dat``; :func:`read_series` joins the pieces, the later piece
+winning where they overlap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+SERIES_GLOB = "series*.dat"
+
+
+class SeriesError(ValueError):
+    """A series file is missing or unreadable."""
+
+
+@dataclass(frozen=True)
+class Series:
+    step: np.ndarray
+    time: np.ndarray  # s
+    columns: dict[str, np.ndarray]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+
+def _read_one(path: Path) -> tuple[list[str], np.ndarray]:
+    names: list[str] = []
+    with path.open() as fh:
+        for line in fh:
+            if line.startswith("#"):
+                names = line[1:].split()  # the last comment line holds the column names
+            else:
+                break
+    try:
+        data = np.loadtxt(path, comments="#", ndmin=2)
+    except ValueError as exc:
+        raise SeriesError(f"{path}: unreadable time series: {exc}") from None
+    if data.size and len(names) != data.shape[1]:
+        raise SeriesError(f"{path}: {data.shape[1]} columns but header names {names}")
+    return names, data
+
+
+def read_series(run_dir: str | Path, dt: float) -> Series:
+    """The run's time series, pieces of resumed runs joined in step order."""
+    run_dir = Path(run_dir)
+    paths = sorted(run_dir.glob(SERIES_GLOB),
+                   key=lambda p: int(p.name.split(".")[1]) if p.name.count(".") == 2 else -1)
+    if not paths:
+        raise SeriesError(f"{run_dir}: no time series ({SERIES_GLOB}); did the run start?")
+    names, pieces = None, []
+    for path in paths:
+        n, data = _read_one(path)
+        if names is None:
+            names = n
+        elif n != names:
+            raise SeriesError(f"{path}: columns {n} differ from {names}")
+        if data.size:
+            pieces.append(data)
+    if not pieces:
+        raise SeriesError(f"{run_dir}: the time series is empty")
+    # A later piece restarts at its restart step: drop earlier rows from that step on.
+    kept = []
+    for i, data in enumerate(pieces):
+        if i + 1 < len(pieces):
+            data = data[data[:, 0] < pieces[i + 1][0, 0]]
+        kept.append(data)
+    table = np.concatenate(kept)
+    step = table[:, 0].astype(np.int64)
+    cols = {name.removeprefix("c_"): table[:, j] for j, name in enumerate(names) if j > 0}
+    return Series(step=step, time=step * dt, columns=cols)
