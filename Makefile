@@ -6,7 +6,7 @@ ENGINE ?= lammps
 NP     ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help setup engines demo validate validate-both test bench clean
+.PHONY: help setup engines demo validate validate-both test bench ssh reproduce-ssh clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -38,6 +38,15 @@ test: setup engines  ## the test suite on the real engines
 
 bench: setup engines  ## engine and dump-reader throughput (writes bench/results/bench.json)
 	$(BIN)/python bench/run_bench.py
+
+ssh: setup  ## a small periodic SSH cell on ENGINE (1200 grains, 2.5 s), analysed: runs/ssh-demo
+	$(BIN)/granflow new ssh-periodic -o runs/ssh-demo --engine $(ENGINE) --force \
+	  --set kn=4000 --set N=1200 --set t_end=2.5
+	$(BIN)/granflow run runs/ssh-demo --np 2
+	$(BIN)/granflow analyze runs/ssh-demo --steady-tol 0.15
+
+reproduce-ssh: setup engines  ## regenerate validation/ssh_periodic.md (thesis periodic runs + SSH sweep, ~30 min)
+	$(BIN)/python -m granflow.validation.reproduce_ssh --work runs/reproduce-ssh
 
 clean:  ## remove the virtual environment and caches
 	rm -rf $(VENV) .pytest_cache *.egg-info

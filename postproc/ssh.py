@@ -133,7 +133,7 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
     slip = []
     engine = rec["engine"]
     for f in frames:
-        acc_y.add(f["y"], **{k: f[k] for k in names})
+        acc_y.add(f["y"], y=f["y"], **{k: f[k] for k in names})
         acc_z.add(f["z"], vx=f["vx"])
         r = f["radius"]
         nu += profiles.packing_fraction_profile(f["y"], r, edges, L * W)
@@ -148,12 +148,13 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
 
     # Pass 2: granular temperatures about the time-averaged local field (§2.3.2).
     have = acc_y.count > 0
+    y_field = acc_y.mean("y")[have]  # the slabs' grain-averaged heights
     temps = {}
     for comp in ("x", "y", "z"):
         t_sum, n_sum = np.zeros(yc.size), np.zeros(yc.size)
         for f in frames:
             t_f, n_f = profiles.granular_temperature(f["y"], f[f"v{comp}"], edges,
-                                                     yc[have], mean[f"v{comp}"][have])
+                                                     y_field, mean[f"v{comp}"][have])
             t_sum += np.nan_to_num(t_f) * n_f
             n_sum += n_f
         temps[f"T{comp}"] = np.where(n_sum > 0, t_sum / np.where(n_sum > 0, n_sum, 1), np.nan)
