@@ -200,7 +200,7 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
     handlers = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     code, crash = None, None
     try:
-        with (run_dir / log).open("w") as out:
+        with (run_dir / log).open("w", buffering=1) as out:  # line-buffered: tail -f works
             for line in proc.stdout:
                 out.write(line)
                 step = follow.feed(line, engine)
