@@ -82,6 +82,20 @@ def ssh_figures(a: "SSHAnalysis", out: Path) -> list[Path]:
         paths.append(out / "packing_semilog.png")
         _save(fig, paths[-1])
 
+    fig, ax = plt.subplots(1, 2, figsize=(9, 5), sharey=True)
+    ax[0].plot(p["omegaz"], p["y_d"], ".-", label="ω_z")
+    ax[0].plot(p["vorticity"], p["y_d"], "r--", label="−½ ∂V_x/∂y")
+    ax[0].set_xlabel("rad/s")
+    ax[0].set_ylabel("y / d")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(p["Tx_over_Ty"], p["y_d"], "-", label="T_x/T_y")
+    ax[1].plot(p["Tz_over_Ty"], p["y_d"], "--", label="T_z/T_y")
+    ax[1].set_xlabel("temperature ratio")
+    ax[1].legend(fontsize=8)
+    fig.suptitle(_title(rec), fontsize=10)
+    paths.append(out / "rotation_temperature_ratios.png")
+    _save(fig, paths[-1])
+
     s = a.series
     if s:
         fig, ax = plt.subplots(2, 1, figsize=(6, 5), sharex=True)

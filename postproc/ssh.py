@@ -228,7 +228,8 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
     }
     prof = {"y_m": yc, "y_d": yc / d, "count": acc_y.count, "nu": nu,
             **{k.replace("c_nc", "n_c"): mean[k] for k in names},
-            **temps, "vorticity": profiles.vorticity(yc, np.nan_to_num(mean["vx"])),
+            **temps, "Tx_over_Ty": temps["Tx"] / temps["Ty"], "Tz_over_Ty": temps["Tz"] / temps["Ty"],
+            "vorticity": _on(have, profiles.vorticity(yc[have], mean["vx"][have])),
             "p_wall": walls.pressure, "p_hydrostatic": p_h, "mu_star": walls.mu_star,
             "wall_contacts": walls.count / nf}
     return SSHAnalysis(
@@ -238,6 +239,13 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
         profiles_z={"z_m": zc, "z_d": zc / d, "vx": acc_z.mean("vx"), "nu": nu_z},
         series=series,
     )
+
+
+def _on(mask: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` computed on the slabs of ``mask``, NaN elsewhere."""
+    out = np.full(mask.shape, np.nan)
+    out[mask] = values
+    return out
 
 
 def _csv(columns: dict[str, np.ndarray]) -> str:
