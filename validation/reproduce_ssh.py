@@ -32,11 +32,12 @@ REFERENCES: list[tuple[str, dict[str, Any], dict[str, Any], str]] = [
      {"Q_particles_per_s": 9400, "source": "§5.2.2: periodic W = 5d, N = 6000, L = 25d; "
       "58° → 8800, 59° → 9400, 60° → 10 100 part/s"},
      "thesis parameters (k_n = 4e4 N/m), dt = t_c/50 instead of t_c/730"),
-    ("W20-phi45", {"W": "20d", "L": "5d", "N": 8000, "phi": 45.0, "t_end": 3.0, "dump_dt": 0.02},
+    ("W20-phi45", {"W": "20d", "L": "5d", "N": 8000, "phi": 45.0, "t_end": 3.0, "dump_dt": 0.02,
+                   "kn": 4000.0},
      {"nu0": 0.631, "lambda_over_W": 18.2 / 20, "y0_d": 122.4, "n_c_heap": 6.0,
       "source": "§6.1: periodic W = 20d, L = 25d, φ = 45°, N = 60 000"},
      "L = 5d instead of 25d and N = 8000 instead of 60 000 (pile ≈ 70 d deep instead of 122 d); "
-     "k_n = 4e4 N/m, dt = t_c/50"),
+     "k_n softened to 4000 N/m (dt = t_c/50 then 3.2x longer)"),
 ]
 #: SSH-equation sweep (softened k_n = 4000 N/m, as the tests; the engine notes found h unchanged).
 SWEEP_W = (4, 6, 8)
