@@ -50,3 +50,38 @@ reproduce-ssh: setup engines  ## regenerate validation/ssh_periodic.md (thesis p
 
 clean:  ## remove the virtual environment and caches
 	rm -rf $(VENV) .pytest_cache *.egg-info
+
+# --- campaigns: parameter sweeps, run here or on Slurm (granflow sweep/launch/status/collect)
+SWEEP      ?= sweeps/newton-column-en-N.toml
+CAMPAIGN   ?= runs/campaigns/$(basename $(notdir $(SWEEP)))
+JOBS       ?= 2
+SLURM_DIR  ?= /tmp/granflow-slurm
+SLURM_ARGS ?=
+.PHONY: sweep campaign campaign-status cluster cluster-up cluster-down
+
+sweep: setup  ## write SWEEP's run directories into CAMPAIGN (again: adds only missing points)
+	$(BIN)/granflow sweep $(SWEEP) -o $(CAMPAIGN)
+
+campaign: sweep  ## SWEEP here: sweep, launch --local (JOBS at a time), collect results.csv
+	$(BIN)/granflow launch $(CAMPAIGN) --local -j $(JOBS)
+	$(BIN)/granflow collect $(CAMPAIGN)
+
+campaign-status: setup  ## state of every run of CAMPAIGN (run.json and Slurm)
+	$(BIN)/granflow status $(CAMPAIGN)
+
+cluster: sweep  ## SWEEP on Slurm: sweep, launch --slurm, wait, collect (no Slurm answering: a local one)
+	@rc=0; \
+	if [ -z "$${SLURM_CONF:-}" ] && ! sinfo >/dev/null 2>&1; then \
+	  eval "$$(cluster/local_slurm.sh $(SLURM_DIR))" || exit 1; \
+	  trap 'cluster/local_slurm.sh stop $(SLURM_DIR)' EXIT; \
+	fi; \
+	$(BIN)/granflow launch $(CAMPAIGN) --slurm --wait $(SLURM_ARGS) || rc=$$?; \
+	$(BIN)/granflow collect $(CAMPAIGN) || rc=$$?; \
+	exit $$rc
+
+cluster-up:  ## start a single-node Slurm on loopback in SLURM_DIR (as root: installs the packages)
+	@cluster/local_slurm.sh $(SLURM_DIR)
+	@echo "then: export SLURM_CONF=$(SLURM_DIR)/slurm.conf  (stop: make cluster-down)"
+
+cluster-down:  ## stop the local Slurm started by cluster-up (its daemons, by PID)
+	cluster/local_slurm.sh stop $(SLURM_DIR)

@@ -196,15 +196,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_dump_info)
 
+    from granflow.campaign.cli import register as register_campaign  # sweep, launch, status, collect
 
+    register_campaign(sub)
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from granflow.postproc.dump import DumpError
+    from granflow.postproc.errors import AnalysisError
     from granflow.postproc.series import SeriesError
-    from granflow.postproc.ssh import AnalysisError
     from granflow.runner import RunError
 
     try:

@@ -30,6 +30,7 @@ from granflow.io import atomic_write_text
 
 from . import fits, profiles, steady
 from .dump import iter_frames
+from .errors import AnalysisError
 from .series import read_series
 
 ANALYSIS_DIR = "analysis"
@@ -37,10 +38,6 @@ ANALYSIS_DIR = "analysis"
 FINE_BIN_D, COARSE_BIN_D, Z_BIN_D = 0.1, 0.5, 0.25
 #: Relative tolerance of the plateau test on kinetic energy and Q.
 STEADY_REL_TOL = 0.05
-
-
-class AnalysisError(ValueError):
-    """The run cannot be analysed as asked (not finished, no steady state, ...)."""
 
 
 @dataclass

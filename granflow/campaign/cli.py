@@ -1,0 +1,166 @@
+"""The campaign subcommands of ``granflow``: sweep, launch, status, collect.
+
+``granflow.cli.build_parser`` calls :func:`register` with its subparsers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+from typing import Callable
+
+from .slurm import SlurmError
+from .sweep import CampaignError
+
+
+def _guard(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """Campaign and Slurm errors end as one `granflow: error:` line (exit 2)."""
+    @functools.wraps(func)
+    def wrapper(args: argparse.Namespace) -> int:
+        try:
+            return func(args)
+        except (CampaignError, SlurmError, TimeoutError) as exc:
+            print(f"granflow: error: {exc}", file=sys.stderr)
+            return 2
+    return wrapper
+
+
+@_guard
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import make_campaign
+
+    res = make_campaign(args.sweep, args.output)
+    total = len(res.added) + len(res.existing)
+    print(f"campaign {res.campaign_dir}: {total} points in {args.sweep}: {len(res.added)} new, "
+          f"{len(res.existing)} already there (left as they are)")
+    for name in res.added:
+        print(f"  + runs/{name}")
+    if res.not_in_sweep:
+        print(f"  ({len(res.not_in_sweep)} earlier points not in this sweep file are kept)")
+    return 0
+
+
+@_guard
+def cmd_launch(args: argparse.Namespace) -> int:
+    if args.slurm:
+        return _launch_slurm(args)
+    from .launch_local import launch_local
+
+    res = launch_local(args.campaign, jobs=args.jobs, np=args.np, retry_failed=args.retry_failed,
+                       progress=False if args.quiet else None)
+    failed_skipped = [n for n, why in res.skipped.items() if why.startswith("failed")]
+    print(f"campaign {args.campaign}: ran {len(res.started)} ({len(res.completed)} completed, "
+          f"{len(res.failed)} failed, {len(res.interrupted)} interrupted); "
+          f"{res.done} of {res.total} points done")
+    if failed_skipped:
+        print(f"  {len(failed_skipped)} failed point(s) left alone: launch with --retry-failed")
+    if res.signal is not None:
+        print(f"granflow: launch stopped by signal {res.signal}; the runs it stopped wrote "
+              "'interrupted': launch again to finish the campaign", file=sys.stderr)
+        return 128 + res.signal
+    return 1 if res.failed else 0
+
+
+def _launch_slurm(args: argparse.Namespace) -> int:
+    from . import status as status_mod
+    from .slurm import submit
+
+    sub = submit(args.campaign, ntasks=args.ntasks or args.np, partition=args.partition,
+                 time=args.time, retry_failed=args.retry_failed, throttle=args.jobs)
+    if sub.job_id is None:
+        print(f"campaign {args.campaign}: nothing to submit "
+              f"({', '.join(sorted(set(sub.skipped.values()))) or 'no points'})")
+    else:
+        print(f"campaign {args.campaign}: submitted job array {sub.job_id} "
+              f"({len(sub.points)} tasks, script {sub.script})")
+        for i, name in enumerate(sub.points):
+            print(f"  {sub.job_id}_{i}  runs/{name}")
+    if args.wait:
+        names = sub.points or None
+        try:
+            sts = status_mod.wait(args.campaign, names, poll=args.poll,
+                                  progress=False if args.quiet else None)
+        except KeyboardInterrupt:
+            print(f"granflow: stopped waiting; the Slurm tasks go on (granflow status "
+                  f"{args.campaign})", file=sys.stderr)
+            return 130
+        c = status_mod.counts(sts)
+        print(f"campaign {args.campaign}: " + status_mod.summary_line(sts))
+        return 1 if c["failed"] or c["cancelled"] else 0
+    return 0
+
+
+@_guard
+def cmd_status(args: argparse.Namespace) -> int:
+    from . import status as status_mod
+
+    rep = status_mod.report(args.campaign)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(status_mod.format_report(rep, tail=args.tail))
+    return 0
+
+
+@_guard
+def cmd_collect(args: argparse.Namespace) -> int:
+    from .collect import collect
+
+    res = collect(args.campaign, jobs=args.jobs)
+    for note in res.notes:
+        print(f"granflow: note: {note}", file=sys.stderr)
+    print(f"campaign {args.campaign}: {len(res.rows)} finished run(s) tabulated"
+          + (f", {len(res.unfinished)} not finished (left out)" if res.unfinished else "")
+          + f": {', '.join(str(p) for p in res.written)}")
+    for name, err in res.errors.items():
+        print(f"  analysis failed for {name}: {err}", file=sys.stderr)
+    if res.fits is not None:
+        print(f"  campaign fit: {json.dumps(res.fits, default=float)}")
+    return 1 if res.errors else 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the campaign subcommands to granflow's subparsers."""
+    s = sub.add_parser("sweep", help="write a campaign: one run directory per point of a sweep file",
+                       description="Expand SWEEP.toml (experiment, engine, [base], [axes], mode, np) "
+                       "into CAMPAIGN/runs/<point>/ and CAMPAIGN/campaign.json. Every point is "
+                       "validated first; running it again adds only the missing points.")
+    s.add_argument("sweep", help="the sweep file (TOML)")
+    s.add_argument("-o", "--output", required=True, metavar="CAMPAIGN_DIR",
+                   help="campaign directory (created, or extended)")
+    s.set_defaults(func=cmd_sweep)
+
+    s = sub.add_parser("launch", help="run a campaign's pending points, locally or on Slurm",
+                       description="Run what is pending: points never run, interrupted or "
+                       "cancelled ones (resumed from their restart files when they have some); "
+                       "failed ones only with --retry-failed; never a completed one.")
+    s.add_argument("campaign", metavar="CAMPAIGN_DIR")
+    where = s.add_mutually_exclusive_group(required=True)
+    where.add_argument("--local", action="store_true", help="run here, JOBS at a time")
+    where.add_argument("--slurm", action="store_true", help="submit one Slurm job array")
+    s.add_argument("-j", "--jobs", type=int, default=None,
+                   help="local: concurrent runs (default: CPUs / np); Slurm: array throttle %%J")
+    s.add_argument("--np", type=int, default=None, help="MPI ranks per run (default: the sweep's np)")
+    s.add_argument("--retry-failed", action="store_true", help="also rerun the failed points")
+    s.add_argument("--partition", help="Slurm partition")
+    s.add_argument("--time", help="Slurm time limit per task (e.g. 1:00:00)")
+    s.add_argument("--ntasks", type=int, default=None,
+                   help="Slurm tasks (MPI ranks) per run (default: --np, else the sweep's np)")
+    s.add_argument("--wait", action="store_true",
+                   help="Slurm: wait until the submitted tasks have finished")
+    s.add_argument("--poll", type=float, default=2.0, help="seconds between checks with --wait")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_launch)
+
+    s = sub.add_parser("status", help="state of every run of a campaign (run.json and Slurm)")
+    s.add_argument("campaign", metavar="CAMPAIGN_DIR")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--tail", type=int, default=5, help="log lines shown for a failed run")
+    s.set_defaults(func=cmd_status)
+
+    s = sub.add_parser("collect", help="analyze the finished runs: results.csv (+ .parquet)")
+    s.add_argument("campaign", metavar="CAMPAIGN_DIR")
+    s.add_argument("-j", "--jobs", type=int, default=None, help="analysis processes (default: CPUs)")
+    s.set_defaults(func=cmd_collect)

@@ -1,0 +1,198 @@
+"""Run a campaign's pending points on this machine, a bounded number at a time.
+
+Each job is a ``granflow run DIR --np N -q [--resume]`` subprocess (its output goes to
+``CAMPAIGN/logs/<name>.out``); a tqdm bar counts the campaign's finished runs. What runs
+is chosen by :func:`granflow.campaign.status.select`: pending, interrupted and cancelled
+points (resumed when they have restart files, else rerun after removing what the previous
+attempt wrote), failed ones only with ``retry_failed``; never a completed one.
+
+Ctrl-C or SIGTERM stops the launch: no new job starts, every running ``granflow run`` gets
+SIGTERM (it stops its engine and writes run.json 'interrupted'), and the launcher waits
+for them before it returns. Launching again finishes the campaign.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from tqdm import tqdm
+
+from granflow import runner
+
+from . import slurm as slurm_mod
+from . import status as status_mod
+from . import sweep as sweep_mod
+from .sweep import CampaignError
+
+LOG_DIR = "logs"
+#: Seconds a stopped ``granflow run`` gets to write its record before it is killed.
+STOP_GRACE = 60.0
+
+
+@dataclass
+class LocalResult:
+    started: list[str] = field(default_factory=list)
+    completed: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    interrupted: list[str] = field(default_factory=list)
+    skipped: dict[str, str] = field(default_factory=dict)
+    signal: int | None = None  # the signal that stopped the launch
+    total: int = 0
+    done: int = 0  # completed points of the campaign at the end
+
+
+@dataclass
+class _Job:
+    name: str
+    proc: subprocess.Popen
+    log: TextIO
+    t0: float
+
+
+def default_jobs(np: int) -> int:
+    return max(1, (os.cpu_count() or 1) // max(1, np))
+
+
+def launch_local(campaign_dir: str | Path, *, jobs: int | None = None, np: int | None = None,
+                 retry_failed: bool = False, progress: bool | None = None,
+                 echo: bool = True) -> LocalResult:
+    campaign_dir = Path(campaign_dir).resolve()
+    campaign = sweep_mod.load_campaign(campaign_dir)
+    np = np or int(campaign.get("np", 1))
+    jobs = jobs or default_jobs(np)
+    if jobs < 1 or np < 1:
+        raise CampaignError(f"-j {jobs} / --np {np}: both must be >= 1")
+    result = LocalResult()
+    with sweep_mod.locked(campaign_dir, status_mod.LAUNCH_LOCK, blocking=False) as free:
+        if not free:
+            raise CampaignError(f"{campaign_dir}: another launch is running on this campaign")
+        warnings: list[str] = []
+        sts = status_mod.statuses(campaign_dir, campaign, warnings=warnings)
+        for w in warnings:
+            print(f"granflow: warning: {w}", file=sys.stderr)
+        todo, result.skipped = status_mod.select(sts, retry_failed=retry_failed)
+        result.total = len(sts)
+        done0 = sum(st.state == "done" for st in sts)
+        if todo:
+            names = [st.name for st in todo]
+
+            def record(data: dict[str, Any]) -> None:
+                by_name = sweep_mod.point_by_name(data)
+                for name in names:
+                    by_name[name]["launch"] = {"kind": "local", "at": sweep_mod.now(),
+                                               "host": os.uname().nodename, "np": np}
+
+            sweep_mod.update_campaign(campaign_dir, record)
+        _run_all(campaign_dir, campaign, todo, jobs, np, done0, result, progress, echo)
+    result.done = sum(st.state == "done" for st in status_mod.statuses(campaign_dir, slurm=False))
+    return result
+
+
+def _run_all(campaign_dir: Path, campaign: dict[str, Any], todo: list[status_mod.RunStatus],
+             jobs: int, np: int, done0: int, result: LocalResult, progress: bool | None,
+             echo: bool) -> None:
+    log_dir = campaign_dir / LOG_DIR
+    log_dir.mkdir(exist_ok=True)
+    granflow = slurm_mod.granflow_command()
+    queue = list(todo)
+    running: list[_Job] = []
+    stop: list[int] = []
+    stopped_at: list[float] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if not stop:
+            stopped_at.append(time.monotonic())
+            for job in running:
+                _terminate(job.proc)
+        stop.append(signum)
+
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    bar = tqdm(total=len(campaign["points"]), initial=done0, unit="run",
+               desc=f"campaign {campaign_dir.name}", dynamic_ncols=True,
+               disable=None if progress is None else not progress)
+
+    def say(text: str) -> None:
+        if echo:
+            bar.write(text) if not bar.disable else print(text, flush=True)
+
+    try:
+        while queue or running:
+            while queue and len(running) < jobs and not stop:
+                st = queue.pop(0)
+                if st.action == "run":
+                    status_mod.clean_outputs(campaign_dir, campaign, st.name)
+                cmd = [*granflow, "run", str(campaign_dir / st.run_dir), "--np", str(np), "-q"]
+                if st.action == "resume":
+                    cmd.append("--resume")
+                log = (log_dir / f"{st.name}.out").open("w")
+                log.write(f"# {' '.join(cmd)}\n")
+                log.flush()
+                # Its own session: signals reach it from this launcher only, once.
+                proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL, start_new_session=True)
+                running.append(_Job(st.name, proc, log, time.monotonic()))
+                result.started.append(st.name)
+                bar.set_postfix(running=len(running), queued=len(queue), refresh=True)
+            if stop and queue:
+                queue.clear()
+            time.sleep(0.05)
+            for job in list(running):
+                if job.proc.poll() is None:
+                    if stopped_at and time.monotonic() - stopped_at[0] > STOP_GRACE:
+                        job.proc.kill()
+                    continue
+                running.remove(job)
+                job.log.close()
+                rec = _read(campaign_dir / sweep_mod.RUNS_DIR / job.name)
+                state = (rec or {}).get("state")
+                secs = time.monotonic() - job.t0
+                if state == "completed":
+                    result.completed.append(job.name)
+                    bar.update(1)
+                    say(f"done         {job.name} ({secs:.1f} s)")
+                elif state == "interrupted" or (stop and state != "failed"):
+                    result.interrupted.append(job.name)
+                    say(f"interrupted  {job.name} (at step {(rec or {}).get('last_step')})")
+                else:
+                    result.failed.append(job.name)
+                    why = ((rec or {}).get("errors") or [f"exit {job.proc.returncode}, see "
+                                                          f"{LOG_DIR}/{job.name}.out"])[0]
+                    say(f"FAILED       {job.name}: {why}")
+                bar.set_postfix(running=len(running), queued=len(queue), refresh=True)
+    finally:
+        for job in running:  # only on an error in this loop: leave no child behind
+            _terminate(job.proc)
+            try:
+                job.proc.wait(timeout=STOP_GRACE)
+            except subprocess.TimeoutExpired:
+                job.proc.kill()
+            job.log.close()
+        bar.close()
+        for s, h in handlers.items():
+            signal.signal(s, h)
+    if stop:
+        result.signal = stop[0]
+
+
+def _terminate(proc: subprocess.Popen) -> None:
+    try:
+        proc.send_signal(signal.SIGTERM)
+    except ProcessLookupError:
+        pass
+
+
+def _read(run_dir: Path) -> dict[str, Any] | None:
+    try:
+        return runner.read_run(run_dir)
+    except (OSError, ValueError):
+        return None
