@@ -21,27 +21,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from granflow.decks import templater
-from granflow.postproc.dump import iter_frames
-from granflow.validation import measure
+from granflow.validation import checks
 
 Analyzer = Callable[[Path], dict[str, float]]
 Fit = Callable[[list[dict[str, Any]]], dict[str, Any]]
-
-
-def _load(run_dir: Path) -> tuple[dict[str, Any], list]:
-    rec = templater.load_run(run_dir)
-    dump = Path(run_dir) / rec["run"]["dump_file"]
-    frames = list(iter_frames(dump, sort_by_id=True))
-    if len(frames) < 2:
-        raise ValueError(f"{dump}: {len(frames)} frame(s); the analysis needs a time series")
-    return rec, frames
-
-
-def _series(frames: list, dt: float, column: str) -> tuple[np.ndarray, np.ndarray]:
-    """Times and one column per frame (as validation/checks.py's helper)."""
-    t = np.array([f.timestep for f in frames]) * dt
-    return t, np.stack([f[column] for f in frames])
 
 
 def _rel(measured: float, expected: float) -> float:
@@ -50,19 +33,7 @@ def _rel(measured: float, expected: float) -> float:
 
 def binary_collision(run_dir: Path) -> dict[str, float]:
     """t_c and e_n of a binary (or grain-wall) collision vs the analytic Hooke model."""
-    rec, frames = _load(run_dir)
-    values, derived = rec["values"], rec["derived"]
-    wall = values.get("partner", "grain") == "wall"
-    d = values["d"]
-    t, x = _series(frames, derived["dt"], "x")
-    _, vx = _series(frames, derived["dt"], "vx")
-    if wall:
-        overlap, v_rel = d / 2 - x[:, 0], -vx[:, 0]
-    else:
-        overlap, v_rel = d - (x[:, 1] - x[:, 0]), vx[:, 0] - vx[:, 1]
-    col = measure.collision_times_and_restitution(t, overlap, v_rel)
-    suffix = "_wall" if wall else ""
-    t_c, e_n = derived[f"t_c{suffix}"], derived[f"e_n{suffix}"]
+    col, t_c, e_n = checks.collision_of_run(run_dir)
     return {
         "t_c_measured": col.t_c, "t_c_analytic": t_c, "t_c_rel_error": _rel(col.t_c, t_c),
         "e_n_measured": col.e_n, "e_n_analytic": e_n, "e_n_rel_error": _rel(col.e_n, e_n),
@@ -72,12 +43,7 @@ def binary_collision(run_dir: Path) -> dict[str, float]:
 
 def newton_column(run_dir: Path) -> dict[str, float]:
     """The pulse speed c of a Newton column vs c = d sqrt(k_n/m)."""
-    rec, frames = _load(run_dir)
-    derived = rec["derived"]
-    t, vx = _series(frames, derived["dt"], "vx")
-    x0 = frames[0]["x"][1:]  # grain 1 is the striker
-    pulse = measure.pulse_speed(x0, t, vx[:, 1:])
-    c = derived["sound_speed"]
+    pulse, c = checks.pulse_of_run(run_dir)
     return {
         "c_measured": pulse.c, "c_stderr": pulse.c_stderr, "c_analytic": c,
         "c_rel_error": _rel(pulse.c, c),
@@ -85,10 +51,42 @@ def newton_column(run_dir: Path) -> dict[str, float]:
     }
 
 
+def ssh_periodic(run_dir: Path) -> dict[str, float]:
+    """The periodic SSH cell's numbers (postproc.ssh), analysing the run if needed."""
+    from granflow.postproc.report import load_analysis
+
+    r = load_analysis(Path(run_dir))
+    pf = r.get("packing_fit") or {}
+    v = r["parameters"]
+    return {
+        # named apart from the parameter keys (phi, mu_wall), which may be sweep axes
+        "tan_phi": float(np.tan(np.radians(v["phi"]))), "mu_G_P": v["mu_wall"],
+        "Q_particles_per_s": r["flow_rate"]["Q_particles_per_s"],
+        "h_d": r["flowing_thickness"]["h_d"], "h_over_W": r["flowing_thickness"]["h_over_W"],
+        "free_surface_d": r["free_surface_d"], "localisation_ratio": r["localisation_ratio"],
+        "nu0": pf.get("nu0", float("nan")), "lambda_over_W": pf.get("lambda_over_W", float("nan")),
+        "contacts_per_grain_heap": r["contacts_per_grain_heap"],
+    }
+
+
+def ssh_equation(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """tan φ = μ_i + μ_w h/W over the campaign's runs with μ_G/P > 0 (§5.1.6), and ξ per run."""
+    from granflow.postproc import fits
+
+    ssh_rows = [r for r in rows if float(r["mu_G_P"]) > 0]
+    fit = fits.fit_ssh_equation([float(r["tan_phi"]) for r in ssh_rows],
+                                [float(r["h_over_W"]) for r in ssh_rows])
+    return {"mu_i": fit.mu_i, "mu_i_err": fit.mu_i_err, "mu_w": fit.mu_w, "mu_w_err": fit.mu_w_err,
+            "r2": fit.r2, "n": fit.n,
+            "xi": {r["run"]: fits.xi_number(fit.mu_w, float(r["h_over_W"]), fit.mu_i, 1.0)
+                   for r in ssh_rows if "run" in r}}
+
+
 ANALYZERS: dict[str, Analyzer] = {
     "binary-collision": binary_collision,
     "newton-column": newton_column,
+    "ssh-periodic": ssh_periodic,
 }
 
 #: Campaign-level fits, experiment -> function(rows of results.csv as dicts) -> dict.
-CAMPAIGN_FITS: dict[str, Fit] = {}
+CAMPAIGN_FITS: dict[str, Fit] = {"ssh-periodic": ssh_equation}

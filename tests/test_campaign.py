@@ -173,7 +173,7 @@ def test_collect_applies_a_campaign_fit(tmp_path, monkeypatch):
     out = tmp_path / "camp"
     assert granflow("sweep", str(sw), "-o", str(out)).returncode == 0
     assert granflow("launch", str(out), "--local").returncode == 0
-    assert analyzers.CAMPAIGN_FITS == {}  # the hook, empty until campaign-level fits arrive
+    assert "newton-column" not in analyzers.CAMPAIGN_FITS  # the hook, exercised with a test fit
     monkeypatch.setitem(analyzers.CAMPAIGN_FITS, "newton-column",
                         lambda rows: {"mean_c": sum(r["c_measured"] for r in rows) / len(rows)})
     res = collect(out, jobs=1)

@@ -64,12 +64,20 @@ def _result(name: str, engine: str, measured: float, expected: float, tol: float
 
 
 def _run(experiment: str, engine: str, overrides: Mapping[str, Any], workdir: Path,
-         tag: str) -> tuple[params_mod.Params, list]:
+         tag: str) -> tuple[params_mod.Params, Path]:
     p = params_mod.resolve(experiment, overrides, engine=engine)
     run_dir = templater.write_run_dir(p, engine, workdir / f"{engine}-{tag}")
     runner.run(run_dir, progress=False)
-    frames = list(iter_frames(run_dir / templater.DUMP_FILE, sort_by_id=True))
-    return p, frames
+    return p, run_dir
+
+
+def _frames(run_dir: Path) -> tuple[dict[str, Any], list]:
+    rec = templater.load_run(run_dir)
+    dump = Path(run_dir) / rec["run"]["dump_file"]
+    frames = list(iter_frames(dump, sort_by_id=True))
+    if len(frames) < 2:
+        raise ValueError(f"{dump}: {len(frames)} frame(s); the measurement needs a time series")
+    return rec, frames
 
 
 def _series(frames: list, dt: float, column: str) -> tuple[np.ndarray, np.ndarray]:
@@ -77,27 +85,42 @@ def _series(frames: list, dt: float, column: str) -> tuple[np.ndarray, np.ndarra
     return t, np.stack([f[column] for f in frames])
 
 
+def collision_of_run(run_dir: str | Path) -> tuple[measure.Collision, float, float]:
+    """A finished binary-collision run's measured t_c and e_n, with their analytic values."""
+    rec, frames = _frames(Path(run_dir))
+    v, dv = rec["values"], rec["derived"]
+    wall = v.get("partner", "grain") == "wall"
+    t, x = _series(frames, dv["dt"], "x")
+    _, vx = _series(frames, dv["dt"], "vx")
+    if wall:
+        overlap, v_rel = v["d"] / 2 - x[:, 0], -vx[:, 0]
+    else:
+        overlap, v_rel = v["d"] - (x[:, 1] - x[:, 0]), vx[:, 0] - vx[:, 1]
+    suffix = "_wall" if wall else ""
+    col = measure.collision_times_and_restitution(t, overlap, v_rel)
+    return col, dv[f"t_c{suffix}"], dv[f"e_n{suffix}"]
+
+
+def pulse_of_run(run_dir: str | Path) -> tuple[measure.Pulse, float]:
+    """A finished newton-column run's measured pulse speed, with c = d sqrt(k_n/m)."""
+    rec, frames = _frames(Path(run_dir))
+    t, vx = _series(frames, rec["derived"]["dt"], "vx")
+    x0 = frames[0]["x"][1:]  # grain 1 is the striker
+    return measure.pulse_speed(x0, t, vx[:, 1:]), rec["derived"]["sound_speed"]
+
+
 def measure_collision(experiment_overrides: Mapping[str, Any], engine: str,
                       workdir: Path) -> tuple[measure.Collision, params_mod.Params]:
     """Run one binary collision (grain–grain or grain–wall) and measure t_c, e_n."""
     partner = experiment_overrides.get("partner", "grain")
-    p, frames = _run("binary-collision", engine, experiment_overrides, workdir, f"collision-{partner}")
-    d = p["d"]
-    t, x = _series(frames, p["dt"], "x")
-    _, vx = _series(frames, p["dt"], "vx")
-    if partner == "wall":
-        overlap, v_rel = d / 2 - x[:, 0], -vx[:, 0]
-    else:
-        overlap, v_rel = d - (x[:, 1] - x[:, 0]), vx[:, 0] - vx[:, 1]
-    return measure.collision_times_and_restitution(t, overlap, v_rel), p
+    p, run_dir = _run("binary-collision", engine, experiment_overrides, workdir, f"collision-{partner}")
+    return collision_of_run(run_dir)[0], p
 
 
 def measure_column(overrides: Mapping[str, Any], engine: str, workdir: Path,
                    tag: str) -> tuple[measure.Pulse, params_mod.Params]:
-    p, frames = _run("newton-column", engine, overrides, workdir, f"column-{tag}")
-    t, vx = _series(frames, p["dt"], "vx")
-    x0 = frames[0]["x"][1:]  # grain 1 is the striker
-    return measure.pulse_speed(x0, t, vx[:, 1:]), p
+    p, run_dir = _run("newton-column", engine, overrides, workdir, f"column-{tag}")
+    return pulse_of_run(run_dir)[0], p
 
 
 def _collision_checks(engine: str, overrides: Mapping[str, Any], workdir: Path,
