@@ -133,6 +133,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from granflow.postproc.report import write_report
 
+    if len(args.run_dirs) == 1 and (Path(args.run_dirs[0]) / "campaign.json").is_file():
+        from granflow.campaign.report import write_campaign_report
+
+        print(f"wrote {write_campaign_report(args.run_dirs[0])}")
+        return 0
+
     rep = write_report(args.run_dirs, args.output)
     s = rep.get("ssh_equation")
     if s:
@@ -142,6 +148,14 @@ def cmd_report(args: argparse.Namespace) -> int:
         extra = f", xi = {r['xi']:.2f} ({r['regime']})" if "xi" in r else ""
         print(f"  {r['run']}: W = {r['W_d']:.3g}d, phi = {r['phi_deg']:g}, h/W = {r['h_over_W']:.3f}{extra}")
     print(f"wrote {args.output}/report.md")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from granflow.postproc.export import export_vtk
+
+    out = export_vtk(args.run_dir, args.output)
+    print(f"wrote {out}/ (open grains.pvd in ParaView; walls.vtu holds the walls)")
     return 0
 
 
@@ -186,7 +200,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", action="store_true")
     s.set_defaults(func=cmd_analyze)
 
-    s = sub.add_parser("report", help="SSH equation, ξ and Q(W) over several analysed runs")
+    s = sub.add_parser("export", help="write a run's dump as a ParaView time series (VTK)")
+    s.add_argument("run_dir")
+    s.add_argument("--vtk", action="store_true", default=True, help="VTK .vtu + .pvd (the default)")
+    s.add_argument("-o", "--output", help="output folder (default RUN_DIR/vtk)")
+    s.set_defaults(func=cmd_export)
+
+    s = sub.add_parser("report", help="SSH equation, ξ and Q(W) over several analysed runs, "
+                       "or a campaign's page (report CAMPAIGN_DIR)")
     s.add_argument("run_dirs", nargs="+")
     s.add_argument("-o", "--output", default="report", help="output folder")
     s.set_defaults(func=cmd_report)
