@@ -41,7 +41,7 @@ bench: setup engines  ## engine and dump-reader throughput (writes bench/results
 
 ssh: setup  ## a small periodic SSH cell on ENGINE (1200 grains, 2.5 s), analysed: runs/ssh-demo
 	$(BIN)/granflow new ssh-periodic -o runs/ssh-demo --engine $(ENGINE) --force \
-	  --set kn=4000 --set N=1200 --set t_end=2.5
+	  --set kn=4000 --set e_n=0.4 --set N=1200 --set t_end=2.5
 	$(BIN)/granflow run runs/ssh-demo --np 2
 	$(BIN)/granflow analyze runs/ssh-demo --steady-tol 0.15
 

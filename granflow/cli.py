@@ -37,6 +37,10 @@ def cmd_new(args: argparse.Namespace) -> int:
         print(f"  t_c = {d['t_c']:.4g} s, e_n = {d['e_n']:.4f}, dt = {d['dt']:.4g} s "
               f"(t_c/{1 / d['dt_over_tc']:.0f}), c = {d['sound_speed']:.4g} m/s, "
               f"mg/kn = {d['deformation_d']:.2g} d")
+        default_en = params_mod.resolve(args.experiment, engine=args.engine).derived.get("e_n")
+        if default_en and abs(d["e_n"] - default_en) > 0.1 and "e_n" not in (_overrides(args.set)):
+            print(f"  note: e_n = {d['e_n']:.3g}, not the experiment's {default_en:.3g}: gamma_n is "
+                  "absolute (kg/s), so changing kn or m changes e_n; --set e_n=... keeps it")
     return 0
 
 
@@ -112,6 +116,13 @@ def _window(text: str | None) -> tuple[float, float] | None:
 def cmd_analyze(args: argparse.Namespace) -> int:
     from granflow.postproc import ssh
 
+    if templater.load_run(args.run_dir)["experiment"] == "supported-periodic":
+        from granflow.postproc import supported  # 2D supported flows (thesis ch. 7)
+
+        a2 = supported.analyze_run(args.run_dir, window=_window(args.window))
+        out = supported.write_analysis(a2, args.run_dir, plots=not args.no_plots)
+        print(f"{args.run_dir}: {supported.summary(a2)}\n  wrote {out}/")
+        return 0
     a = ssh.analyze_run(args.run_dir, window=_window(args.window), steady_tol=args.steady_tol)
     out = ssh.write_analysis(a, args.run_dir, plots=not args.no_plots)
     r = a.record

@@ -33,16 +33,16 @@ REFERENCES: list[tuple[str, dict[str, Any], dict[str, Any], str]] = [
       "58° → 8800, 59° → 9400, 60° → 10 100 part/s"},
      "thesis parameters (k_n = 4e4 N/m), dt = t_c/50 instead of t_c/730"),
     ("W20-phi45", {"W": "20d", "L": "5d", "N": 8000, "phi": 45.0, "t_end": 3.0, "dump_dt": 0.02,
-                   "kn": 4000.0},
+                   "kn": 4000.0, "e_n": 0.4},
      {"nu0": 0.631, "lambda_over_W": 18.2 / 20, "y0_d": 122.4, "n_c_heap": 6.0,
       "source": "§6.1: periodic W = 20d, L = 25d, φ = 45°, N = 60 000"},
      "L = 5d instead of 25d and N = 8000 instead of 60 000 (pile ≈ 70 d deep instead of 122 d); "
-     "k_n softened to 4000 N/m (dt = t_c/50 then 3.2x longer)"),
+     "k_n softened to 4000 N/m at the same e_n = 0.40 (γ_n rescaled; dt = t_c/50 then 3.2x longer)"),
 ]
-#: SSH-equation sweep (softened k_n = 4000 N/m, as the tests; the engine notes found h unchanged).
+#: SSH-equation sweep (k_n softened to 4000 N/m at e_n = 0.40, as the tests; the engine notes found h unchanged).
 SWEEP_W = (4, 6, 8)
 SWEEP_PHI = (35.0, 40.0, 45.0)
-SWEEP_BASE = {"kn": 4000.0, "L": "10d", "t_end": 2.5, "dump_dt": 0.02}
+SWEEP_BASE = {"kn": 4000.0, "e_n": 0.4, "L": "10d", "t_end": 2.5, "dump_dt": 0.02}
 #: Grains per unit of W/d in the sweep: a pile ≈ 25 d deep at every width.
 SWEEP_GRAINS_PER_D = 240
 STEADY_TOL = 0.15
