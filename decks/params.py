@@ -103,6 +103,14 @@ SPECS: dict[str, Spec] = {
                  choices=("lattice_rest", "lattice_velocity", "settle_tilt")),
     "dump_dt": _pos("s", "simulated time between dump frames"),
     "series_dt": _pos("s", "simulated time between time-series samples (KE, flow rate)"),
+    # 2D supported (Leidenfrost) flows (thesis ch. 7)
+    "h0": _pos("m", "initial plug thickness: round(h0 L/d^2) grains, h0/d layers once compacted",
+               "length"),
+    "polydispersity": Spec("float", "", "half-width of the uniform size spread, d(1 ± p)",
+                           0.0, False, 0.5, True),
+    "size_classes": Spec("int", "", "number of discrete grain sizes spanning d(1 ± p)", 1.0),
+    "nu_c": Spec("float", "", "packing fraction defining the basal-layer top h_c (§7.2.3)",
+                 0.0, True, 1.0, True),
 }
 
 #: Pairs of which a parameter set gives exactly one.

@@ -204,3 +204,126 @@ def ssh_periodic(p: Params) -> dict[str, Any]:
 
 
 RECIPES["ssh_periodic"] = ssh_periodic
+
+
+#: Supported flows (thesis ch. 7): start-lattice spacing, as a multiple of the LARGEST
+#: diameter, so no two grains of any sizes overlap at t = 0.
+SUPPORTED_LATTICE = 1.02
+#: Largest random displacement of a lattice site along each axis, as a fraction of the
+#: narrowest gap (a − d_max)/2: every gap stays open.
+SUPPORTED_JITTER = 0.5
+#: Neighbour skin, in mean diameters, and at least 4 v0 dt: no pair closes by more than
+#: half the skin in one step (relative speeds up to 2 v0) between neighbour checks.
+SUPPORTED_SKIN_D = 0.3
+#: Empty height kept above the start lattice; the top face is shrink-wrapped with this
+#: minimum (boundary ``fm``), so grains thrown higher (gaseous regime) are never lost.
+SUPPORTED_HEADROOM_D = 20.0
+
+
+def size_classes(d: float, polydispersity: float, k: int) -> list[float]:
+    """``k`` diameters evenly spaced over d (1 − p) .. d (1 + p); their mean is d.
+
+    One class (``k = 1`` or ``p = 0``) is the monodisperse cell.
+    """
+    if k == 1 or polydispersity == 0:
+        return [d]
+    return [d * (1.0 + polydispersity * (2.0 * i / (k - 1) - 1.0)) for i in range(k)]
+
+
+def supported_periodic(p: Params) -> dict[str, Any]:
+    """The 2D periodic cell of the supported regime (thesis §7.2.1).
+
+    x along the flow (periodic, length L), y up, 2D (z periodic, one grain thick). The
+    rough base is ``round(L / 1.25 d)`` fixed grains of diameter d centred on y = 0,
+    spaced as close to 5/4 d as tiles L; a flat floor at y = −d/2 backs it (no grain
+    reaches it through a 0.25 d gap; it only keeps a grain from being lost).
+
+    N = round(h0 L / d²) grains, in ``size_classes`` equal groups of diameters
+    d (1 ± polydispersity) (atom types 1..K), shuffled with ``seed``, on a square
+    lattice of spacing a ≥ SUPPORTED_LATTICE × the largest diameter that tiles L
+    (nx = floor(L / a_min) columns, ceil(N / nx) rows, the last one partial, lowest row
+    just clear of the base), each site jittered by up to SUPPORTED_JITTER of the
+    narrowest gap. All grains move at v0 along x at t = 0. One areal density σ for all
+    sizes, set so that the mean mass is m. The grain positions and types are written
+    into the deck one by one, so both engines start from the same configuration.
+
+    The time step must stay below t_c/10 of the SMALLEST pair (the derived t_c is the
+    mean pair's), and that pair must not be overdamped.
+    """
+    import numpy as np  # local: the other recipes do not need numpy
+
+    from . import contact
+
+    d, dt, L, h0 = p["d"], p["dt"], p["L"], p["h0"]
+    m, kn, gamma_n = p["m"], p["kn"], p.derived["gamma_n"]
+    poly = p.values.get("polydispersity", 0.0)
+    k = p.values.get("size_classes", 1)
+    diam = size_classes(d, poly, k)
+    k = len(diam)
+    n = max(1, round(h0 * L / d**2))
+    d_max, d_min = max(diam), min(diam)
+    nx = math.floor(L / (SUPPORTED_LATTICE * d_max) * (1 + 1e-12))
+    if nx < 1:
+        raise ParameterError(f"L = {p.given['L']}: shorter than one start-lattice spacing "
+                             f"({SUPPORTED_LATTICE * d_max:.4g} m)")
+    a = L / nx
+    ny = math.ceil(n / nx)
+    counts = [n // k + (1 if i < n % k else 0) for i in range(k)]
+    rng = np.random.default_rng(p.values.get("seed", 1))
+    types = rng.permutation(np.repeat(np.arange(1, k + 1), counts))
+    jitter = SUPPORTED_JITTER * (a - d_max) / 2
+    site = np.arange(n)
+    y_first = 0.5 * d + 0.5 * a  # lowest row: a/2 above the base grains' tops
+    x = (site % nx + 0.5) * a + rng.uniform(-jitter, jitter, n)
+    y = y_first + (site // nx) * a + rng.uniform(-jitter, jitter, n)
+    x = np.mod(x, L)
+    area = np.pi / 4 * np.array(diam) ** 2
+    sigma = n * m / float(np.dot(counts, area))  # areal density, kg/m^2: mean mass = m
+    masses = sigma * area
+    # Contact checks on the smallest pair (largest damping rate, shortest t_c).
+    m_eff_min = masses.min() / 2
+    if gamma_n >= 2 * math.sqrt(kn * m_eff_min):
+        raise ParameterError(
+            f"gamma_n = {gamma_n:.4g} kg/s overdamps the smallest pair (d = {d_min:.4g} m): "
+            f"it must be < {2 * math.sqrt(kn * m_eff_min):.4g} kg/s")
+    t_c_min = contact.collision_time(kn, gamma_n, m_eff_min)
+    if dt > t_c_min / 10.0:
+        raise ParameterError(f"dt = {dt:.3g} s exceeds t_c/10 = {t_c_min / 10:.3g} s of the "
+                             f"smallest pair (d = {d_min:.4g} m)")
+    nb = max(1, round(L / (BASE_SPACING * d)))
+    base_x = [(i + 0.5) * L / nb for i in range(nb)]
+    top = y_first + (ny - 1) * a + 0.5 * a
+    steps = _steps(p["t_end"], dt)
+    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / 100) / dt))
+    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / 1000) / dt))
+    base_type = k + 1
+    return {
+        # types 1..K flowing size classes, K+1 base grains, K+2 the floor (LIGGGHTS wall)
+        "materials": ("grain",) * (k + 1) + ("base",),
+        "n_atom_types": k + 1,
+        "classes": [{"type": i + 1, "d": diam[i], "m": float(masses[i]), "count": counts[i]}
+                    for i in range(k)],
+        "flow_types": list(range(1, k + 1)),
+        "base_type_id": base_type,
+        "floor_type": k + 2,
+        "areal_density": sigma,
+        "grains": [(int(t), float(xi), float(yi)) for t, xi, yi in zip(types, x, y)],
+        "n_flow": n,
+        "lattice": (nx, ny),
+        "spacing": a,
+        "base_x": base_x,
+        "base_d": d,
+        "base_m": m,
+        "floor_y": -0.5 * d,
+        "box": (0.0, L, -d, top + SUPPORTED_HEADROOM_D * d, -0.5 * d, 0.5 * d),
+        "skin": max(SUPPORTED_SKIN_D * d, 4.0 * p["v0"] * dt),
+        "t_c_min": t_c_min,
+        "steps": steps,
+        "dump_every": p.values.get("dump_every", dump_every),
+        "series_every": series_every,
+        "series_file": SERIES_FILE,
+        "thermo_every": p.values.get("thermo_every", max(1, steps // 100)),
+    }
+
+
+RECIPES["supported_periodic"] = supported_periodic
