@@ -103,6 +103,8 @@ SPECS: dict[str, Spec] = {
                  choices=("lattice_rest", "lattice_velocity", "settle_tilt")),
     "dump_dt": _pos("s", "simulated time between dump frames"),
     "series_dt": _pos("s", "simulated time between time-series samples (KE, flow rate)"),
+    "steady_tol": Spec("float", "", "analysis: relative tolerance of the steady-state test "
+                       "(default 0.05)", 0.0, True, 1.0, True),
     # 2D supported (Leidenfrost) flows (thesis ch. 7)
     "h0": _pos("m", "initial plug thickness: round(h0 L/d^2) grains, h0/d layers once compacted",
                "length"),

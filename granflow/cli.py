@@ -206,8 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("run_dir")
     s.add_argument("--window", metavar="T0:T1", help="average over this time window (s) "
                    "instead of the detected steady window")
-    s.add_argument("--steady-tol", type=float, default=0.05, metavar="FRACTION",
-                   help="relative tolerance of the plateau test on E_c and Q (default 0.05)")
+    s.add_argument("--steady-tol", type=float, default=None, metavar="FRACTION",
+                   help="relative tolerance of the plateau test on E_c and Q (default: the "
+                   "run's steady_tol parameter, else 0.05)")
     s.add_argument("--no-plots", action="store_true")
     s.set_defaults(func=cmd_analyze)
 

@@ -88,11 +88,12 @@ def _window(run_dir: Path, dt: float, L: float, window: tuple[float, float] | No
 
 
 def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = None,
-                steady_tol: float = STEADY_REL_TOL) -> SSHAnalysis:
+                steady_tol: float | None = None) -> SSHAnalysis:
     """Analyse a finished ``ssh-periodic`` run (see module docstring).
 
-    ``steady_tol``: the plateau test's relative tolerance (block means and drift); small
-    cells fluctuate more (a 1200-grain Bagnold flow needs ≈ 15 %).
+    ``steady_tol``: the plateau test's relative tolerance (block means and drift); by
+    default the run's ``steady_tol`` parameter, else 5 %. Small cells fluctuate more
+    (a 1200-grain cell needs ≈ 15 %).
     """
     run_dir = Path(run_dir)
     rec = load_run(run_dir)
@@ -105,6 +106,8 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
                             "not 'completed'")
     v, dv = rec["values"], rec["derived"]
     d, L, W, m, dt = v["d"], v["L"], v["W"], dv["m"], dv["dt"]
+    if steady_tol is None:
+        steady_tol = v.get("steady_tol", STEADY_REL_TOL)
     g = v.get("g", 9.81)
     (t0, t1), steady_info, series = _window(run_dir, dt, L, window, steady_tol)
 
