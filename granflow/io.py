@@ -1,7 +1,9 @@
-"""Atomic file writes: a result appears whole or not at all."""
+"""Atomic file writes: a result appears whole or not at all; CSV text of named columns."""
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import tempfile
 from pathlib import Path
@@ -25,3 +27,14 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
+
+
+def columns_csv(columns: dict, fmt: str = ".8g") -> str:
+    """CSV text of equal-length named columns (numbers formatted with ``fmt``)."""
+    out = io.StringIO()
+    writer = csv.writer(out)
+    names = list(columns)
+    writer.writerow(names)
+    for row in zip(*(columns[n] for n in names)):
+        writer.writerow([format(x, fmt) for x in row])
+    return out.getvalue()

@@ -15,8 +15,6 @@ reads the run directory, accumulates over frames and assembles the record.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -26,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from granflow.decks.templater import load_run
-from granflow.io import atomic_write_text
+from granflow.io import atomic_write_text, columns_csv
 
 from . import fits, profiles, steady
 from .dump import iter_frames
@@ -248,24 +246,15 @@ def _on(mask: np.ndarray, values: np.ndarray) -> np.ndarray:
     return out
 
 
-def _csv(columns: dict[str, np.ndarray]) -> str:
-    out = io.StringIO()
-    w = csv.writer(out)
-    names = list(columns)
-    w.writerow(names)
-    for row in zip(*(columns[n] for n in names)):
-        w.writerow([f"{x:.8g}" for x in row])
-    return out.getvalue()
-
 
 def write_analysis(a: SSHAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """Write analysis/analysis.json, the profile CSVs and the figures; returns the folder."""
     out = Path(run_dir) / ANALYSIS_DIR
     out.mkdir(exist_ok=True)
     atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
-    atomic_write_text(out / "profiles.csv", _csv(a.profiles_y))
-    atomic_write_text(out / "packing_fine.csv", _csv(a.packing_fine))
-    atomic_write_text(out / "profiles_z.csv", _csv(a.profiles_z))
+    atomic_write_text(out / "profiles.csv", columns_csv(a.profiles_y))
+    atomic_write_text(out / "packing_fine.csv", columns_csv(a.packing_fine))
+    atomic_write_text(out / "profiles_z.csv", columns_csv(a.profiles_z))
     if plots:
         from . import plots as plots_mod
         plots_mod.ssh_figures(a, out)

@@ -26,8 +26,6 @@ Pure functions (numpy in, numbers / arrays / frozen dataclasses out):
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -39,7 +37,7 @@ from scipy.integrate import cumulative_trapezoid
 from scipy.spatial import cKDTree
 
 from granflow.decks.templater import load_run
-from granflow.io import atomic_write_text
+from granflow.io import atomic_write_text, columns_csv
 
 from . import profiles
 from .dump import iter_frames
@@ -713,15 +711,6 @@ def _psi_backend() -> str:
         return "numpy + scipy cKDTree"
 
 
-def _csv(columns: dict[str, np.ndarray]) -> str:
-    out = io.StringIO()
-    w = csv.writer(out)
-    names = list(columns)
-    w.writerow(names)
-    for row in zip(*(columns[k] for k in names)):
-        w.writerow([f"{x:.8g}" for x in row])
-    return out.getvalue()
-
 
 def write_analysis(a: SupportedAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """analysis/analysis.json, series.csv, frames.csv (h_c(t), regime), profiles.csv and
@@ -729,9 +718,9 @@ def write_analysis(a: SupportedAnalysis, run_dir: str | Path, *, plots: bool = T
     out = Path(run_dir) / ANALYSIS_DIR
     out.mkdir(exist_ok=True)
     atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
-    atomic_write_text(out / "series.csv", _csv(a.series))
-    atomic_write_text(out / "frames.csv", _csv(a.frames))
-    atomic_write_text(out / "profiles.csv", _csv(a.profiles))
+    atomic_write_text(out / "series.csv", columns_csv(a.series))
+    atomic_write_text(out / "frames.csv", columns_csv(a.frames))
+    atomic_write_text(out / "profiles.csv", columns_csv(a.profiles))
     if plots:
         from . import plots_2d
 
