@@ -246,3 +246,19 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
         detail = "\n  ".join(problems + (record.get("log_tail") or []))
         raise RunError(f"{engine} run in {run_dir} failed:\n  {detail}", record)
     return record
+
+
+def ensure_run(experiment: str, overrides: dict[str, Any], engine: str, run_dir: str | Path,
+               *, np: int = 1, progress: bool | None = None) -> Path:
+    """``run_dir`` holding a completed run of ``experiment``: reused if it has one, else
+    (re)created from the parameters and run. For scripts that rebuild a table."""
+    run_dir = Path(run_dir)
+    previous = read_run(run_dir) if run_dir.exists() else None
+    if previous and previous.get("state") == "completed":
+        return run_dir
+    p = params_mod.resolve(experiment, overrides, engine=engine)
+    templater.write_run_dir(p, engine, run_dir, force=True)
+    t0 = time.monotonic()
+    run(run_dir, np=np, progress=progress)
+    print(f"  {engine} {run_dir.name}: {time.monotonic() - t0:.0f} s", flush=True)
+    return run_dir

@@ -105,3 +105,11 @@ def test_two_mpi_ranks_give_the_same_pulse(tmp_path, engine):
     from granflow.validation import measure
     two = measure.pulse_speed(frames[0]["x"][1:], t, v[:, 1:])
     assert two.c == pytest.approx(one.c, rel=1e-9)
+
+
+def test_ensure_run_reuses_a_completed_run(tmp_path):
+    run_dir = runner.ensure_run("binary-collision", {"v0": 0.3}, "lammps", tmp_path / "r")
+    first = (run_dir / "run.json").read_text()
+    assert json.loads(first)["state"] == "completed"
+    assert runner.ensure_run("binary-collision", {"v0": 0.3}, "lammps", run_dir) == run_dir
+    assert (run_dir / "run.json").read_text() == first  # not run again

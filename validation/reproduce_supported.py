@@ -17,12 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import time
 from pathlib import Path
 from typing import Any
 
 from granflow import runner
-from granflow.decks import params as P
 from granflow.decks import templater
 from granflow.io import atomic_write_text
 from granflow.postproc import supported
@@ -56,16 +54,7 @@ NOTES = """## Reading the table
 
 
 def _run(name: str, overrides: dict[str, Any], engine: str, work: Path, np_: int) -> Path:
-    run_dir = work / engine / name
-    rec = runner.read_run(run_dir) if run_dir.exists() else None
-    if rec and rec.get("state") == "completed":
-        return run_dir
-    p = P.resolve("supported-periodic", overrides, engine=engine)
-    templater.write_run_dir(p, engine, run_dir, force=True)
-    t0 = time.monotonic()
-    runner.run(run_dir, np=np_, progress=None)
-    print(f"  {engine} {name}: {time.monotonic() - t0:.0f} s", flush=True)
-    return run_dir
+    return runner.ensure_run("supported-periodic", overrides, engine, work / engine / name, np=np_)
 
 
 def _f(x: Any, spec: str = ".3f") -> str:
