@@ -23,12 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from granflow.decks.templater import load_run
 from granflow.io import atomic_write_text, columns_csv
 
 from . import fits, profiles, steady
 from .dump import iter_frames
-from .errors import AnalysisError
+from .errors import AnalysisError, load_finished_run
 from .series import read_series
 
 ANALYSIS_DIR = "analysis"
@@ -94,14 +93,7 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
     (a 1200-grain cell needs ≈ 15 %).
     """
     run_dir = Path(run_dir)
-    rec = load_run(run_dir)
-    if rec["experiment"] != "ssh-periodic":
-        raise AnalysisError(f"{run_dir}: experiment {rec['experiment']}, not ssh-periodic")
-    run_json = run_dir / "run.json"
-    run = json.loads(run_json.read_text()) if run_json.is_file() else {}
-    if run.get("state") != "completed":
-        raise AnalysisError(f"{run_dir}: run state is {run.get('state', 'not started')!r}, "
-                            "not 'completed'")
+    rec, run = load_finished_run(run_dir, "ssh-periodic")
     v, dv = rec["values"], rec["derived"]
     d, L, W, m, dt = v["d"], v["L"], v["W"], dv["m"], dv["dt"]
     if steady_tol is None:

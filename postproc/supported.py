@@ -36,13 +36,12 @@ import numpy as np
 from scipy.integrate import cumulative_trapezoid
 from scipy.spatial import cKDTree
 
-from granflow.decks.templater import load_run
 from granflow.io import atomic_write_text, columns_csv
 
 from . import profiles
 from .dump import iter_frames
 from .series import read_series
-from .ssh import AnalysisError
+from .errors import AnalysisError, load_finished_run
 
 __all__ = [
     "NU_C", "DENSE_NU", "STRIP_D", "H_DENSE_D", "PLUG_MIN_D", "PSI6_CUTOFF",
@@ -534,14 +533,7 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
     count as agitation.
     """
     run_dir = Path(run_dir)
-    rec = load_run(run_dir)
-    if rec["experiment"] != "supported-periodic":
-        raise AnalysisError(f"{run_dir}: experiment {rec['experiment']}, not supported-periodic")
-    run_json = run_dir / "run.json"
-    run = json.loads(run_json.read_text()) if run_json.is_file() else {}
-    if run.get("state") != "completed":
-        raise AnalysisError(f"{run_dir}: run state is {run.get('state', 'not started')!r}, "
-                            "not 'completed'")
+    rec, run = load_finished_run(run_dir, "supported-periodic")
     v, dv = rec["values"], rec["derived"]
     d, L, m, dt, g = v["d"], v["L"], dv["m"], dv["dt"], v.get("g", 9.81)
     nu_c = float(v.get("nu_c", NU_C) if nu_c is None else nu_c)
