@@ -1,8 +1,11 @@
-"""Streaming reader for LAMMPS and LIGGGHTS ``dump custom`` text files.
+"""Streaming reader for LAMMPS and LIGGGHTS ``dump custom`` files: text, gzip, binary.
 
-Reads plain or gzip-compressed dumps (gzip is recognised by its magic bytes, not by
-the file name) and yields one :class:`Frame` at a time, so memory stays constant in
-the number of frames.
+The format is recognised by the file's first bytes, never by its name: gzip by its
+magic ``1f 8b``, LAMMPS binary by its ``DUMPCUSTOM`` magic, LIGGGHTS 3.8 binary (the
+older LAMMPS layout, no magic) by a header that holds together, anything else is text.
+:func:`iter_frames` yields one :class:`Frame` at a time, so memory stays constant in the
+number of frames (one frame and one read chunk are held); :func:`map_frames` runs an
+analysis over the frames in several processes, each reading its own byte range.
 
 Why the reader is ours rather than a library's:
 
@@ -13,7 +16,7 @@ Why the reader is ours rather than a library's:
 * pandas (``read_csv(sep=" ")``) shifts the columns silently on LIGGGHTS 3.8's trailing
   space after every value and after the last column name.
 
-Layout of one frame, as both engines write it (LAMMPS 2025 writes ``UNITS`` first,
+Text layout of one frame, as both engines write it (LAMMPS 2025 writes ``UNITS`` first,
 then ``TIME``, then ``TIMESTEP``)::
 
     ITEM: UNITS                  (dump_modify units yes; first frame only)
@@ -34,30 +37,74 @@ then ``TIME``, then ``TIMESTEP``)::
 Everything is split on runs of whitespace, never on single spaces. Any deviation
 (missing or extra lines, a wrong number of values, a non-numeric value, a header item
 out of order, a file ending inside a frame, a changing column set) raises
-:class:`DumpError` naming the file, the 0-based frame index and the 1-based line.
+:class:`DumpError` naming the file, the 0-based frame index and the 1-based line (the
+byte offset in a binary dump).
+
+How the text is parsed fast (issue 7). The header lines are few and read one by one.
+The atom block of a frame is located as bytes (the ``natoms``-th newline after the
+``ITEM: ATOMS`` line, found with ``bytes.find``/``count``) and handed whole to a CSV
+parser with one space as the separator and every column float64. Measured on one
+60 000-atom, 12-column block (6 MB of ``%g`` text, this 2-core machine, best of 8):
+``np.loadtxt`` 110 MB/s, ``np.fromstring(sep=" ")`` 100 MB/s (whitespace-agnostic but
+it cannot tell which line lacks a value), pandas C engine 190 MB/s, pyarrow.csv
+180 MB/s on one thread (270–350 on two), polars 280 MB/s on one thread (330–500 on two).
+polars is used when installed, then pyarrow, then ``np.loadtxt``
+(:data:`TEXT_PARSERS`; ``GRANFLOW_DUMP_PARSER`` forces one). The CSV parsers check the
+field count of every line and the type of every field; LIGGGHTS's trailing space (seen
+on the first atom line) is read as one more, empty, field that must stay empty on every
+line. Whatever the fast parser refuses (a short line, padding with several spaces, a
+word, a tab) goes to the line-by-line path, which either reads it (whitespace runs) or
+raises the DumpError naming the first bad line, so the results and the errors are those
+of the line-by-line reader.
+
+Binary dumps hold the doubles themselves (``np.frombuffer``, one transposed copy to give
+contiguous columns: ~1.5 GB/s). LAMMPS writes them for ``dump custom`` when the file name
+ends in ``.bin``; the layout (LAMMPS ``src/dump_custom.cpp``, ``tools/binary2txt.cpp``),
+all native-endian (little on x86), per frame::
+
+    int64 -10, "DUMPCUSTOM", int32 endian (1), int32 revision (2)   (magic: LAMMPS only)
+    int64 timestep, int64 natoms, int32 triclinic, int32 boundary[3][2] (0 p, 1 f, 2 s, 3 m)
+    float64 xlo xhi ylo yhi zlo zhi [xy xz yz if triclinic], int32 size_one
+    revision 2: int32 len + units (len 0 after the first frame), int8 time flag
+                [+ float64 time], int32 len + column names separated by spaces
+    int32 nchunk (one per MPI rank), nchunk x (int32 n, n float64 values, row-major)
+
+LIGGGHTS 3.8 writes the layout without the magic and without units, time or column
+names; its columns are named ``c1``, ``c2``, ... unless ``columns=`` gives the names.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import gzip
-import io
 import os
+import struct
+import warnings
 import zlib
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from itertools import islice
-from typing import IO, Iterator
+from typing import IO, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-__all__ = ["DumpError", "Frame", "iter_frames", "read_frames", "dump_info"]
+__all__ = [
+    "DumpError", "Frame", "iter_frames", "read_frames", "dump_info", "map_frames",
+    "dump_format", "frame_offsets", "truncate_frames", "TEXT_PARSERS",
+]
 
 _GZIP_MAGIC = b"\x1f\x8b"
+_BIN_MAGIC = b"DUMPCUSTOM"
 _TRICLINIC_FLAGS = ("xy", "xz", "yz")
+_BOUNDARY_CHARS = "pfsm"
 
 # Header items in the order a frame must carry them; the first two are optional.
 _ORDER = ("UNITS", "TIME", "TIMESTEP", "NUMBER OF ATOMS", "BOX BOUNDS", "ATOMS")
 _FRAME_START = ("UNITS", "TIME", "TIMESTEP")
+
+#: Atom-block parsers in order of preference (the first one installed is used).
+TEXT_PARSERS = ("polars", "pyarrow", "numpy")
+_READ_ERRORS = (EOFError, OSError, zlib.error, UnicodeDecodeError)
+_CHUNK = 1 << 22  # bytes read at a time from a text dump
 
 
 def _expected(stage: int) -> str:
@@ -66,14 +113,25 @@ def _expected(stage: int) -> str:
 
 
 class DumpError(ValueError):
-    """A dump file that cannot be read; names the file, frame index and line number."""
+    """A dump file that cannot be read; names the file, frame index and line number
+    (for a binary dump ``line`` is None and ``offset`` is the byte offset)."""
 
-    def __init__(self, path: str, frame: int, line: int, what: str) -> None:
+    def __init__(self, path: str, frame: int, line: int | None, what: str,
+                 *, offset: int | None = None) -> None:
         self.path = path
         self.frame = frame
         self.line = line
+        self.offset = offset
         self.what = what
-        super().__init__(f"{path}: frame {frame}, line {line}: {what}")
+        where = f"line {line}" if line is not None else f"byte {offset}"
+        super().__init__(f"{path}: frame {frame}, {where}: {what}")
+
+    def __reduce__(self):  # picklable across map_frames' worker processes
+        return (_rebuild_error, (self.path, self.frame, self.line, self.what, self.offset))
+
+
+def _rebuild_error(path, frame, line, what, offset) -> DumpError:
+    return DumpError(path, frame, line, what, offset=offset)
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,27 +176,254 @@ class Frame:
         )
 
 
-def _open_text(path: str) -> IO[str]:
-    """Open ``path`` for reading text, decompressing if it starts with the gzip magic."""
+# --------------------------------------------------------------------------------------
+# format detection
+# --------------------------------------------------------------------------------------
+
+
+def _legacy_binary_header(head: bytes) -> bool:
+    """Whether ``head`` starts like a LIGGGHTS 3.8 / old LAMMPS binary frame."""
+    if len(head) < 84:
+        return False
+    step, natoms, tri = struct.unpack_from("<qqi", head)
+    bounds = struct.unpack_from("<6i", head, 20)
+    if step < 0 or natoms < 0 or tri not in (0, 1) or not all(0 <= b <= 3 for b in bounds):
+        return False
+    off = 44 + 48 + (24 if tri else 0)
+    if len(head) < off + 8:
+        return False
+    size_one, nchunk = struct.unpack_from("<ii", head, off)
+    return 0 < size_one < 100_000 and 0 <= nchunk < 10_000_000
+
+
+def dump_format(path: str | os.PathLike[str]) -> str:
+    """``"gzip"``, ``"binary"`` (LAMMPS, with the DUMPCUSTOM magic), ``"binary-legacy"``
+    (LIGGGHTS 3.8, no magic) or ``"text"``, from the first bytes of the file."""
     with open(path, "rb") as fb:
-        magic = fb.read(2)
-    if magic == _GZIP_MAGIC:
-        return io.TextIOWrapper(gzip.open(path, "rb"), encoding="utf-8", newline=None)
-    return open(path, "r", encoding="utf-8", newline=None)
+        head = fb.read(256)
+    if head[:2] == _GZIP_MAGIC:
+        return "gzip"
+    if len(head) >= 18 and struct.unpack_from("<q", head)[0] == -len(_BIN_MAGIC) \
+            and head[8:18] == _BIN_MAGIC:
+        return "binary"
+    if head[:1].isspace() or head.startswith(b"ITEM:") or not head:
+        return "text"
+    return "binary-legacy" if _legacy_binary_header(head) else "text"
+
+
+# --------------------------------------------------------------------------------------
+# text: a byte buffer and the atom-block parsers
+# --------------------------------------------------------------------------------------
+
+
+class _Source:
+    """Buffered bytes of one stream: header lines one by one, atom blocks whole."""
+
+    def __init__(self, fh: IO[bytes], offset: int = 0) -> None:
+        self.fh = fh
+        self.buf = b""
+        self.pos = 0
+        self.base = offset  # file offset of buf[0]
+        self.eof = False
+        self.line_bytes = 80  # running estimate of an atom line's length
+        self.want = _CHUNK  # bytes the block being read is expected to need
+        self.learned = False  # whether line_bytes was measured on a frame
+
+    def tell(self) -> int:
+        return self.base + self.pos
+
+    def _fill(self, want: int = _CHUNK) -> bool:
+        """Read at least ``want`` more bytes (fewer at end of file); False at EOF."""
+        if self.eof:
+            return False
+        data = self.fh.read(max(want, _CHUNK))
+        if not data:
+            self.eof = True
+            return False
+        self.base += self.pos
+        self.buf = self.buf[self.pos:] + data
+        self.pos = 0
+        return True
+
+    def readline(self) -> bytes:
+        """The next line with its newline; b"" at end of file."""
+        while (end := self.buf.find(b"\n", self.pos)) < 0:
+            if not self._fill():
+                line = self.buf[self.pos:]
+                self.pos = len(self.buf)
+                return line
+        line = self.buf[self.pos:end + 1]
+        self.pos = end + 1
+        return line
+
+    def _newlines(self, start: int, end: int | None = None) -> int:
+        view = np.frombuffer(self.buf, np.uint8)[start:end]
+        return int(np.count_nonzero(view == 10))  # ~4x bytes.count
+
+    def _find_next_item(self, skip: int = 0) -> int:
+        """Offset in ``buf`` just past the block that ends before the next ``ITEM:`` line
+        found at least ``skip`` bytes from here (reading on as needed), or the end of the
+        buffer at end of file."""
+        ahead = max(0, skip - 1)  # where to search from, relative to pos
+        while (nxt := self.buf.find(b"\nITEM:", self.pos + ahead)) < 0:
+            kept = len(self.buf) - self.pos
+            if not self._fill(self.want):
+                return len(self.buf)
+            ahead = max(ahead, kept - 5)
+        return nxt + 1
+
+    def peek_block(self, n: int, ncol: int) -> bytes:
+        """The bytes from here to the next ``ITEM:`` line: ``n`` atom lines in a sound
+        frame (not checked here: the caller's parser must find ``n`` rows of numbers).
+
+        The search for that line starts 3/4 of the previous frame's bytes per line
+        further on (``bytes.find`` is the costliest step after the parse); if this
+        frame's lines are shorter, the block holds the next frame's header, the parse
+        fails and the caller reads the block again line by line.
+        """
+        end = self._find_next_item(self._skip(n, ncol))
+        return self.buf[self.pos:end]
+
+    def _skip(self, n: int, ncol: int) -> int:
+        self.want = n * self.line_bytes + 4096
+        lower = n * 2 * ncol  # every line holds ncol values of >= 1 byte and ncol separators
+        return max(lower, 3 * n * self.line_bytes // 4) if self.learned else lower
+
+    def advance(self, block: bytes, n: int) -> None:
+        """Accept a block from :meth:`peek_block` as ``n`` lines."""
+        self.pos += len(block)
+        self.line_bytes = max(16, len(block) // max(n, 1) + 1)
+        self.learned = True
+
+    def take_lines(self, n: int, ncol: int) -> tuple[bytes, int]:
+        """Exactly ``n`` lines as one bytes block and their count (fewer at end of file,
+        where a cut last line counts as one)."""
+        if n == 0:
+            return b"", 0
+        end = self._find_next_item(self._skip(n, ncol))
+        start = self.pos
+        have = self._newlines(start, end)
+        if have == n and self.buf[end - 1:end] == b"\n":
+            pass  # the usual case: the next frame follows the block at once
+        else:
+            have = self._newlines(start)
+            while have < n:  # a header inside the block, or a larger block: read on
+                kept = len(self.buf) - self.pos
+                if not self._fill((n - have) * self.line_bytes + 4096):
+                    break
+                have += self._newlines(kept)
+            start = self.pos
+            if have < n:  # end of file inside the block
+                rest = self.buf[start:]
+                self.pos = len(self.buf)
+                return rest, have + (1 if rest and not rest.endswith(b"\n") else 0)
+            view = np.frombuffer(self.buf, np.uint8, offset=start)
+            end = start + int(np.flatnonzero(view == 10)[n - 1]) + 1
+        self.pos = end
+        self.line_bytes = max(16, (end - start) // n + 1)
+        self.learned = True
+        return self.buf[start:end], n
+
+
+def _parse_polars(block: bytes, natoms: int, names: list[str], trailing: bool):
+    import polars as pl
+
+    ncol = len(names)
+    schema = {f"c{i}": pl.Float64 for i in range(ncol)}
+    if trailing:
+        schema[f"c{ncol}"] = pl.String  # the empty field after LIGGGHTS's trailing space
+    try:
+        df = pl.read_csv(block, separator=" ", has_header=False, schema=schema,
+                         quote_char=None)
+    except pl.exceptions.PolarsError:  # ComputeError, ShapeError...: diagnose line by line
+        return None
+    if df.height != natoms or sum(df.null_count().row(0)[:ncol]) or (
+            trailing and df.get_column(f"c{ncol}").null_count() != natoms):
+        return None
+    return {n: df.get_column(f"c{i}").to_numpy(writable=True) for i, n in enumerate(names)}
+
+
+def _parse_pyarrow(block: bytes, natoms: int, names: list[str], trailing: bool):
+    import pyarrow as pa
+    import pyarrow.compute as pcomp
+    import pyarrow.csv as pcsv
+
+    ncol = len(names)
+    keys = [f"f{i}" for i in range(ncol + (1 if trailing else 0))]
+    types = {k: pa.float64() for k in keys[:ncol]}
+    if trailing:
+        types[keys[-1]] = pa.string()
+    try:
+        table = pcsv.read_csv(
+            pa.py_buffer(block),
+            read_options=pcsv.ReadOptions(column_names=keys),
+            parse_options=pcsv.ParseOptions(delimiter=" ", quote_char=False,
+                                            ignore_empty_lines=False),
+            convert_options=pcsv.ConvertOptions(column_types=types, null_values=[],
+                                                strings_can_be_null=False))
+    except (pa.ArrowInvalid, ValueError):
+        return None
+    if table.num_rows != natoms:
+        return None
+    if trailing and pcomp.max(pcomp.utf8_length(table.column(keys[-1]))).as_py():
+        return None
+    return {n: np.array(table.column(i).to_numpy(), dtype=np.float64)
+            for i, n in enumerate(names)}
+
+
+def _parse_numpy(block: bytes, natoms: int, names: list[str], trailing: bool):
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = np.loadtxt(block.decode("utf-8").splitlines(), dtype=np.float64,
+                              comments=None, ndmin=2)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if data.shape != (natoms, len(names)):
+        return None
+    return {n: np.ascontiguousarray(data[:, i]) for i, n in enumerate(names)}
+
+
+_PARSERS = {"polars": _parse_polars, "pyarrow": _parse_pyarrow, "numpy": _parse_numpy}
+
+
+def text_parser() -> str:
+    """The atom-block parser in use: ``GRANFLOW_DUMP_PARSER`` or the first installed."""
+    forced = os.environ.get("GRANFLOW_DUMP_PARSER")
+    if forced:
+        if forced not in _PARSERS:
+            raise ValueError(f"GRANFLOW_DUMP_PARSER = {forced!r}: must be one of "
+                             f"{', '.join(TEXT_PARSERS)}")
+        return forced
+    import importlib.util
+
+    for name in TEXT_PARSERS[:-1]:
+        if importlib.util.find_spec(name) is not None:
+            return name
+    return "numpy"
+
+
+# --------------------------------------------------------------------------------------
+# text frames
+# --------------------------------------------------------------------------------------
 
 
 class _Parser:
-    """Line-counting frame parser over one open text stream."""
+    """Line-counting frame parser over one text stream."""
 
-    def __init__(self, path: str, fh: IO[str], parse_atoms: bool = True) -> None:
+    def __init__(self, path: str, fh: IO[bytes], parse_atoms: bool = True, *,
+                 offset: int = 0, frame: int = 0, lineno: int = 0,
+                 units: str | None = None, names: list[str] | None = None) -> None:
         self.path = path
-        self.fh = fh
+        self.src = _Source(fh, offset)
         self.parse_atoms = parse_atoms
-        self.lineno = 0  # number of lines consumed so far
-        self.frame = 0  # index of the frame being parsed
-        self.units: str | None = None
-        self.names: list[str] | None = None
+        self.lineno = lineno  # number of lines consumed so far
+        self.frame = frame  # index of the frame being parsed
+        self.units = units
+        self.names = names
         self.terminated = True  # whether the last line read ended with a newline
+        self.frame_start = (offset, lineno)  # byte offset and line count at the last frame
+        self.parse = _PARSERS[text_parser()]
 
     # -- low-level helpers -------------------------------------------------------------
 
@@ -148,11 +433,12 @@ class _Parser:
     def readline(self) -> str | None:
         """The next line without its newline, or None at end of file."""
         try:
-            line = self.fh.readline()
-        except (EOFError, OSError, zlib.error, UnicodeDecodeError) as exc:
+            raw = self.src.readline()
+            if not raw:
+                return None
+            line = raw.decode("utf-8")
+        except _READ_ERRORS as exc:
             raise self.error(f"cannot read past this line: {exc}", self.lineno + 1) from exc
-        if not line:
-            return None
         self.lineno += 1
         self.terminated = line.endswith("\n")
         return line.rstrip("\r\n")
@@ -184,13 +470,16 @@ class _Parser:
 
     def next_frame(self) -> Frame | None:
         """Parse one frame; None at a clean end of file."""
+        start = (self.src.tell(), self.lineno)
         line = self.readline()
         while line is not None and not line.strip():  # tolerate blank lines between frames
+            start = (self.src.tell(), self.lineno)
             line = self.readline()
         if line is None:
             if self.frame == 0:
                 raise self.error("no frames (file is empty)", self.lineno + 1)
             return None
+        self.frame_start = start
 
         time: float | None = None
         stage = -1
@@ -274,17 +563,33 @@ class _Parser:
 
     def atoms(self, natoms: int, names: list[str]) -> dict[str, np.ndarray] | None:
         first = self.lineno + 1
+        if self.parse_atoms and natoms and self.parse is not _parse_numpy:
+            # Fast path: the bytes up to the next "ITEM:" line, parsed whole; the CSV
+            # parser's row count (every line a row, blank lines included) checks the
+            # line count. Anything else is read again below, line by line.
+            try:
+                block = self.src.peek_block(natoms, len(names))
+            except _READ_ERRORS as exc:
+                raise self.error(f"cannot read the atom lines: {exc}", first) from exc
+            if block.endswith(b"\n"):
+                eol = block.find(b"\n")
+                trailing = block[eol - 1:eol] == b" "  # LIGGGHTS: a space after every value
+                columns = self.parse(block, natoms, names, trailing)
+                if columns is not None:
+                    self.src.advance(block, natoms)
+                    self.lineno += natoms
+                    return columns
         try:
-            lines = list(islice(self.fh, natoms))
-        except (EOFError, OSError, zlib.error, UnicodeDecodeError) as exc:
+            block, got = self.src.take_lines(natoms, len(names))
+        except _READ_ERRORS as exc:
             raise self.error(f"cannot read the atom lines: {exc}", first) from exc
-        self.lineno += len(lines)
-        if len(lines) < natoms:
+        self.lineno += got
+        if got < natoms:
             raise self.error(
-                f"file ends inside the frame after {len(lines)} of {natoms} atom lines",
-                first + len(lines),
+                f"file ends inside the frame after {got} of {natoms} atom lines",
+                first + got,
             )
-        if lines and not lines[-1].endswith("\n"):
+        if natoms and not block.endswith(b"\n"):
             # Both engines end every line with a newline: a file whose last line has none
             # was cut mid-line (e.g. a dump still being written), and a number cut short
             # would otherwise be read as a wrong value.
@@ -294,17 +599,14 @@ class _Parser:
             )
         if not self.parse_atoms:
             return None
-        ncol = len(names)
         if natoms == 0:
             return {n: np.empty(0, dtype=np.float64) for n in names}
-        try:
-            data = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
-        except ValueError:
-            data = None
-        if data is None or data.shape != (natoms, ncol):
-            self.locate_bad_line(lines, first, ncol)
+        columns = _parse_numpy(block, natoms, names, False)  # whitespace runs, line by line
+        if columns is None:
+            lines = block.decode("utf-8", errors="replace").splitlines()
+            self.locate_bad_line(lines, first, len(names))
             raise self.error("malformed atom lines", first)  # pragma: no cover - safety net
-        return {n: np.ascontiguousarray(data[:, i]) for i, n in enumerate(names)}
+        return columns
 
     def locate_bad_line(self, lines: list[str], first: int, ncol: int) -> None:
         """Raise DumpError for the first malformed atom line (error path only)."""
@@ -327,16 +629,175 @@ class _Parser:
                     raise self.error(f"non-numeric value {p!r} in atom line", first + k) from None
 
 
-def iter_frames(path: str | os.PathLike[str], *, sort_by_id: bool = False) -> Iterator[Frame]:
-    """Yield the frames of a dump file one at a time (plain or gzip).
+# --------------------------------------------------------------------------------------
+# binary frames
+# --------------------------------------------------------------------------------------
+
+
+class _BinaryParser:
+    """Frame parser over one LAMMPS or LIGGGHTS binary dump."""
+
+    def __init__(self, path: str, fh: IO[bytes], parse_atoms: bool = True, *,
+                 legacy: bool = False, columns: Sequence[str] | None = None,
+                 frame: int = 0, units: str | None = None,
+                 names: list[str] | None = None) -> None:
+        self.path = path
+        self.fh = fh
+        self.parse_atoms = parse_atoms
+        self.legacy = legacy
+        self.given = list(columns) if columns is not None else None
+        self.frame = frame
+        self.units = units
+        self.names = names
+        self.size = os.fstat(fh.fileno()).st_size
+        self.frame_start = (fh.tell(), None)
+
+    def error(self, what: str, offset: int | None = None) -> DumpError:
+        return DumpError(self.path, self.frame, None, what,
+                         offset=self.fh.tell() if offset is None else offset)
+
+    def read(self, n: int, what: str) -> bytes:
+        at = self.fh.tell()
+        data = self.fh.read(n)
+        if len(data) < n:
+            raise self.error(f"file ends inside the frame (reading {what}: "
+                             f"{len(data)} of {n} bytes)", at)
+        return data
+
+    def unpack(self, fmt: str, what: str) -> tuple:
+        return struct.unpack("<" + fmt, self.read(struct.calcsize("<" + fmt), what))
+
+    def next_frame(self) -> Frame | None:
+        start = self.fh.tell()
+        self.frame_start = (start, None)
+        head = self.fh.read(8)
+        if not head:
+            if self.frame == 0:
+                raise self.error("no frames (file is empty)", start)
+            return None
+        if len(head) < 8:
+            raise self.error("file ends inside the frame (reading the timestep)", start)
+        (first,) = struct.unpack("<q", head)
+        revision = 0
+        if first < 0:
+            if self.legacy or -first != len(_BIN_MAGIC):
+                raise self.error(f"expected a frame header, got {head!r}", start)
+            if self.read(len(_BIN_MAGIC), "the magic") != _BIN_MAGIC:
+                raise self.error("expected the DUMPCUSTOM magic", start)
+            endian, revision = self.unpack("ii", "endian flag and revision")
+            if endian != 1:
+                raise self.error(f"written on a machine of the other byte order "
+                                 f"(endian flag {endian:#x})")
+            if revision not in (1, 2):
+                raise self.error(f"unsupported binary revision {revision}")
+            (timestep,) = self.unpack("q", "the timestep")
+        elif not self.legacy:
+            raise self.error("expected the DUMPCUSTOM magic (frames of two formats?)", start)
+        else:
+            timestep = first
+        natoms, triclinic = self.unpack("qi", "the atom count")
+        if natoms < 0:
+            raise self.error(f"negative atom count {natoms}")
+        if triclinic not in (0, 1):
+            raise self.error(f"unsupported box (triclinic flag {triclinic}: general "
+                             "triclinic boxes are not read)")
+        bounds = self.unpack("6i", "the boundary flags")
+        try:
+            boundary = tuple("".join(_BOUNDARY_CHARS[b] for b in bounds[2 * k:2 * k + 2])
+                             for k in range(3))
+        except IndexError:
+            raise self.error(f"unknown boundary flags {bounds}") from None
+        box = np.array(self.unpack("6d", "the box bounds"), dtype=np.float64).reshape(3, 2)
+        tilt = np.array(self.unpack("3d", "the tilt factors")) if triclinic else None
+        (size_one,) = self.unpack("i", "the column count")
+        if size_one <= 0:
+            raise self.error(f"column count {size_one} must be > 0")
+        time = None
+        names = self.given
+        if revision >= 2:
+            (ulen,) = self.unpack("i", "the units length")
+            if ulen > 0:
+                self.units = self.read(ulen, "the units").decode("utf-8", "replace")
+            (flag,) = self.unpack("b", "the time flag")
+            if flag:
+                (time,) = self.unpack("d", "the time")
+            (clen,) = self.unpack("i", "the column names length")
+            written = self.read(clen, "the column names").decode("utf-8", "replace").split()
+            names = self.given or written
+        if names is None:
+            names = [f"c{k + 1}" for k in range(size_one)]
+        if len(names) != size_one:
+            raise self.error(f"{size_one} values per atom but {len(names)} column names {names}")
+        if self.names is None:
+            self.names = list(names)
+        elif list(names) != self.names:
+            raise self.error(f"column set changed from {self.names} to {list(names)}")
+        (nchunk,) = self.unpack("i", "the chunk count")
+        if nchunk < 0:
+            raise self.error(f"negative chunk count {nchunk}")
+        total = natoms * size_one
+        data = np.empty(total if self.parse_atoms else 0, dtype=np.float64)
+        done = 0
+        for k in range(nchunk):
+            (n,) = self.unpack("i", f"the size of chunk {k + 1} of {nchunk}")
+            if n < 0 or n % size_one or done + n > total:
+                raise self.error(f"chunk {k + 1} of {nchunk} holds {n} values: not a multiple "
+                                 f"of {size_one} columns within {natoms} atoms")
+            at = self.fh.tell()
+            if self.parse_atoms:
+                got = self.fh.readinto(memoryview(data[done:done + n]).cast("B"))
+            else:
+                got = min(8 * n, max(0, self.size - at))
+                self.fh.seek(got, os.SEEK_CUR)
+            if got < 8 * n:
+                raise self.error(
+                    f"file ends inside the frame after {(done * 8 + got) // (8 * size_one)} "
+                    f"of {natoms} atoms", at + got)
+            done += n
+        if done != total:
+            raise self.error(f"the chunks hold {done // size_one} atoms, the header {natoms}")
+        if self.parse_atoms:
+            table = data.reshape(natoms, size_one).T.copy()  # rows: contiguous columns
+            columns = {name: table[k] for k, name in enumerate(names)}
+        else:
+            columns = {}
+        frame = Frame(index=self.frame, timestep=timestep, time=time, natoms=natoms, box=box,
+                      tilt=tilt, boundary=boundary, columns=columns, units=self.units)
+        self.frame += 1
+        return frame
+
+
+# --------------------------------------------------------------------------------------
+# public API
+# --------------------------------------------------------------------------------------
+
+
+def _open(path: str, fmt: str) -> IO[bytes]:
+    return gzip.open(path, "rb") if fmt == "gzip" else open(path, "rb")
+
+
+def _parser(path: str, fh: IO[bytes], fmt: str, parse_atoms: bool,
+            columns: Sequence[str] | None, **state):
+    if fmt.startswith("binary"):
+        return _BinaryParser(path, fh, parse_atoms, legacy=fmt == "binary-legacy",
+                             columns=columns, **state)
+    state.setdefault("names", None)
+    return _Parser(path, fh, parse_atoms, **state)
+
+
+def iter_frames(path: str | os.PathLike[str], *, sort_by_id: bool = False,
+                columns: Sequence[str] | None = None) -> Iterator[Frame]:
+    """Yield the frames of a dump file one at a time (text, gzip or binary).
 
     With ``sort_by_id`` every frame is returned with its atoms ordered by ``id``.
+    ``columns`` names the columns of a LIGGGHTS binary dump (which carries no names).
     Raises :class:`DumpError` on an empty, truncated or malformed file; the frames
     before the bad one are yielded first.
     """
     path = os.fspath(path)
-    with _open_text(path) as fh:
-        parser = _Parser(path, fh)
+    fmt = dump_format(path)
+    with _open(path, fmt) as fh:
+        parser = _parser(path, fh, fmt, True, columns)
         while (frame := parser.next_frame()) is not None:
             yield frame.sorted_by_id() if sort_by_id else frame
 
@@ -346,24 +807,145 @@ def read_frames(path: str | os.PathLike[str], **kw) -> list[Frame]:
     return list(iter_frames(path, **kw))
 
 
+@dataclass(frozen=True)
+class FrameStart:
+    """Where one frame starts: byte offset, lines before it (text), its timestep and atoms,
+    and the units and column names in force there (what a reader starting there needs)."""
+
+    offset: int
+    line: int | None
+    timestep: int
+    natoms: int
+    units: str | None
+    names: tuple[str, ...]
+
+
+def _scan(path: str, columns: Sequence[str] | None = None) -> tuple[str, list[FrameStart]]:
+    fmt = dump_format(path)
+    starts: list[FrameStart] = []
+    with _open(path, fmt) as fh:
+        parser = _parser(path, fh, fmt, False, columns)
+        units = None
+        while (frame := parser.next_frame()) is not None:
+            offset, line = parser.frame_start
+            starts.append(FrameStart(offset, line, frame.timestep, frame.natoms, units,
+                                     tuple(parser.names or ())))
+            units = parser.units
+    return fmt, starts
+
+
+def frame_offsets(path: str | os.PathLike[str]) -> list[FrameStart]:
+    """Where every frame starts, without converting atom values (the whole file is
+    checked as by :func:`dump_info`)."""
+    return _scan(os.fspath(path))[1]
+
+
 def dump_info(path: str | os.PathLike[str]) -> dict:
     """Summarise a dump file without converting atom values.
 
     Returns ``{"path", "frames", "timesteps", "atoms", "columns"}``. The whole file is
-    read, so a truncated last frame or a broken header still raises :class:`DumpError`.
+    read (a binary dump's atom values are skipped by seeking), so a truncated last frame
+    or a broken header still raises :class:`DumpError`.
     """
     path = os.fspath(path)
-    timesteps: list[int] = []
-    atoms: list[int] = []
-    with _open_text(path) as fh:
-        parser = _Parser(path, fh, parse_atoms=False)
-        while (frame := parser.next_frame()) is not None:
-            timesteps.append(frame.timestep)
-            atoms.append(frame.natoms)
+    _, starts = _scan(path)
     return {
         "path": path,
-        "frames": len(timesteps),
-        "timesteps": timesteps,
-        "atoms": atoms,
-        "columns": list(parser.names or []),
+        "frames": len(starts),
+        "timesteps": [s.timestep for s in starts],
+        "atoms": [s.natoms for s in starts],
+        "columns": list(starts[-1].names) if starts else [],
     }
+
+
+def truncate_frames(path: str | os.PathLike[str], timestep: int) -> int | None:
+    """Cut a dump (text or binary) before its first frame at or after ``timestep``.
+
+    Meant for a killed run being resumed from a restart at ``timestep``: the resumed run
+    writes that frame again. A damaged tail (the frame the engine was writing when it
+    was killed) is cut with it: the file is cut at the first frame that is at or after
+    ``timestep`` or cannot be read. Returns the new size, or None if nothing was cut.
+    A gzip dump is refused (ValueError): it cannot be cut in place.
+    """
+    path = os.fspath(path)
+    fmt = dump_format(path)
+    if fmt == "gzip":
+        raise ValueError(f"{path}: a gzip dump cannot be cut in place")
+    cut = None
+    with open(path, "rb") as fh:
+        parser = _parser(path, fh, fmt, False, None)
+        while True:
+            try:
+                frame = parser.next_frame()
+            except DumpError:
+                cut = parser.frame_start[0]
+                break
+            if frame is None:
+                break
+            if frame.timestep >= timestep:
+                cut = parser.frame_start[0]
+                break
+    if cut is None:
+        return None
+    with open(path, "r+b") as fh:
+        fh.truncate(cut)
+    return cut
+
+
+# --------------------------------------------------------------------------------------
+# frames in parallel
+# --------------------------------------------------------------------------------------
+
+
+def _map_range(path: str, fmt: str, start: FrameStart, index: int, count: int,
+               func: Callable[[Frame], Any], sort_by_id: bool,
+               columns: Sequence[str] | None) -> list[Any]:
+    """Worker: read ``count`` frames from ``start`` and apply ``func`` to each."""
+    out = []
+    with open(path, "rb") as fh:
+        fh.seek(start.offset)
+        state: dict[str, Any] = {"frame": index, "units": start.units,
+                                 "names": list(start.names) or None}
+        if not fmt.startswith("binary"):
+            state.update(offset=start.offset, lineno=start.line or 0)
+        parser = _parser(path, fh, fmt, True, columns, **state)
+        for _ in range(count):
+            frame = parser.next_frame()
+            if frame is None:  # pragma: no cover - the file shrank since the scan
+                raise DumpError(path, parser.frame, None, "file shorter than when scanned")
+            out.append(func(frame.sorted_by_id() if sort_by_id else frame))
+    return out
+
+
+def _worker_init() -> None:
+    os.environ["POLARS_MAX_THREADS"] = "1"  # one parsing thread per process
+
+
+def map_frames(func: Callable[[Frame], Any], path: str | os.PathLike[str], *,
+               processes: int | None = None, sort_by_id: bool = False,
+               columns: Sequence[str] | None = None) -> list[Any]:
+    """``[func(frame) for frame in iter_frames(path)]``, with the frames shared among
+    ``processes`` worker processes (default: the CPU count).
+
+    The file is scanned once for the byte offset of every frame (without converting
+    values, at several hundred MB/s); each worker then reads a contiguous range of frames
+    from its own offset, so nothing but ``func``'s results crosses between processes and
+    each worker holds one frame at a time. ``func`` must be picklable (a module-level
+    function). A gzip dump cannot be entered at an offset and is read in this process.
+    """
+    path = os.fspath(path)
+    processes = processes or os.cpu_count() or 1
+    fmt = dump_format(path)
+    if processes == 1 or fmt == "gzip":
+        return [func(f) for f in iter_frames(path, sort_by_id=sort_by_id, columns=columns)]
+    fmt, starts = _scan(path, columns)
+    nparts = min(len(starts), 4 * processes)  # a few ranges per worker balance the load
+    bounds = np.linspace(0, len(starts), nparts + 1).astype(int)
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process running threads
+    with ProcessPoolExecutor(processes, mp_context=ctx, initializer=_worker_init) as pool:
+        futures = [pool.submit(_map_range, path, fmt, starts[a], int(a), int(b - a), func,
+                               sort_by_id, columns)
+                   for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        return [r for fut in futures for r in fut.result()]
