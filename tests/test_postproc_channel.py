@@ -301,3 +301,62 @@ def test_surface_height_field_follows_a_travelling_bump():
     np.testing.assert_array_less(np.abs(peak_x - (0.1 + c * times)), 0.5 * (edges[1] - edges[0]) + 1e-12)
     dh = delta_H(field.H)
     np.testing.assert_allclose(np.nanmean(dh, axis=0), 0, atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def test_channel_figures_are_written_whole(tmp_path):
+    from granflow.postproc.plots_channel import (heap_growth_figure, inflow_figure,
+                                                 phi_vs_q_figure, wave_diagram)
+
+    t = np.linspace(0, 30, 301)
+    A = bcre_model(t, 0.02, 6.0, 1.5) + np.random.default_rng(8).normal(0, 2e-4, t.size)
+    tq = np.arange(0, 5, 0.01)
+    x, tw, H = _two_waves(np.random.default_rng(9))
+    dh = delta_H(H)
+    paths = [
+        heap_growth_figure(t, A, fit_bcre(t, A, t0=None), tmp_path / "heap.png", title="synthetic"),
+        inflow_figure(net_inflow(tq, 9000 * tq, 8000 * tq), tmp_path / "inflow.png", Q_requested=9000),
+        wave_diagram(dh, x, tw, tmp_path / "waves.png", speeds=wave_speeds(dh, x, tw), d=d),
+        phi_vs_q_figure({"W = 5d": ([3000, 9000, 6000], [50, 59, 55], [1, 1, 1]),
+                         "W = 10d": ([9000, 20000], [45, 52])}, tmp_path / "phi_q.png"),
+    ]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+    assert sorted(f.name for f in tmp_path.iterdir()) == sorted(p.name for p in paths)  # no temp files left
+
+
+def test_open_run_figures_from_an_analysis_record(tmp_path):
+    """The per-run figures read only the record keys the ssh-open analysis writes."""
+    from types import SimpleNamespace
+
+    from granflow.postproc.plots_channel import open_run_figures
+
+    t = np.arange(0, 10, 0.01)
+    fit = fit_bcre(t, bcre_model(t, 0.004, 2.0, 0.5), t0=None)
+    per_area = 0.6 * 5 * d / (math.pi * d**3 / 6)
+    x, tw, H = _two_waves(np.random.default_rng(10))
+    n_in = 9000 * t
+    n_ch = 300 + bcre_model(t, 0.004, 2.0, 0.5) * per_area
+    q = net_inflow(t, n_in, n_in - n_ch)
+    record = {
+        "engine": "liggghts", "parameters": {"d": d, "W": 5 * d, "theta": 40.0, "Q": 9000.0},
+        "phi": {"phi1": 55.0}, "steady_window": {"t_start_s": 6.0, "t_end_s": 10.0},
+        "heap": {"nu_heap": 0.6, "N_flowing": 300.0, "bcre_fit": {
+            "A_inf_m2": fit.A_inf, "A_inf_err_m2": fit.A_inf_err, "tau_s": fit.tau,
+            "tau_err_s": fit.tau_err, "gamma_per_s": fit.gamma, "gamma_err_per_s": fit.gamma_err,
+            "t0_s": fit.t0, "residual_rms_m2": fit.residual_rms, "n": fit.n}},
+        "waves": {"v_surf_m_per_s": 0.82, "v_up_m_per_s": -0.12},
+    }
+    a = SimpleNamespace(
+        record=record,
+        series={"time_s": t, "N_channel": n_ch, "A_m2": (n_ch - 300) / per_area,
+                "Q_in": q.Q_in, "Q_out": q.Q_out, "Q_ssh": q.Q_ssh},
+        along_x={"x_m": np.array([10, 20, 30]) * d, "H_m": np.full(3, 20 * d),
+                 "h_m": np.full(3, 6 * d), "v_surface_m_per_s": np.full(3, 0.9)},
+        waves={"x_m": x, "t_s": tw, "delta_H_m": delta_H(H)})
+    paths = open_run_figures(a, tmp_path)
+    assert [p.name for p in paths] == ["grains_in_channel.png", "heap_growth.png", "inflow.png",
+                                       "along_x.png", "waves.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
