@@ -68,10 +68,13 @@ __all__ = [
     "wave_speeds",
 ]
 
-# phi_estimators: default threshold of a "flowing" grain, as a fraction of the 90th
+# phi_estimators: default threshold of a "flowing" grain, as a fraction of the 99th
 # percentile of the speeds (ours: the thesis does not say which grains it averages; the
 # creeping heap, ~0.2 % of the surface speed, has random directions and must be left out).
+# The 99th percentile stays in the flowing layer while it holds more than 1 % of the
+# grains (a 90th would fall into the heap of a thin layer over a deep heap).
 FLOWING_FRACTION = 0.1
+FLOWING_PERCENTILE = 99.0
 # phi2's cell size, thesis §5.2.1 ("cases virtuelles de taille 1.5d").
 PHI2_CELL = 1.5
 
@@ -116,7 +119,7 @@ def phi_estimators(x, y, vx, vy, *, d: float, theta: float, v_min: float | None 
 
     Concatenate several frames' grains to average "sur plusieurs instants" (φ2's cell
     means then are time averages, weighted by occupation). Flowing grains: speed ≥
-    ``v_min`` and V_X > 0; ``v_min`` defaults to 0.1 × the 90th percentile of the speeds
+    ``v_min`` and V_X > 0; ``v_min`` defaults to 0.1 × the 99th percentile of the speeds
     (ours; the thesis does not say). The thesis finds the three within 1°.
 
     Returns ``{"phi1", "phi2", "phi3", "spread" (max − min), "alpha1" (mean α, degrees),
@@ -127,7 +130,7 @@ def phi_estimators(x, y, vx, vy, *, d: float, theta: float, v_min: float | None 
         raise ValueError(f"phi_estimators: d = {d!r} must be > 0")
     speed = np.hypot(vx, vy)
     if v_min is None:
-        v_min = FLOWING_FRACTION * float(np.percentile(speed, 90)) if speed.size else 0.0
+        v_min = FLOWING_FRACTION * float(np.percentile(speed, FLOWING_PERCENTILE)) if speed.size else 0.0
     flowing = (speed >= v_min) & (vx > 0) & np.isfinite(speed)
     n = int(np.count_nonzero(flowing))
     if n == 0:

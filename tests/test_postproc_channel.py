@@ -45,6 +45,17 @@ def test_phi_estimators_exact_for_one_direction_and_ignore_the_creeping_heap():
     assert r["spread"] < 1e-9
 
 
+def test_default_threshold_keeps_a_thin_layer_over_a_deep_heap():
+    # 3 % of the grains flow (a thin layer over a deep heap): the 99th-percentile speed is
+    # still theirs, so the creeping 97 % (random directions) stay out
+    rng = np.random.default_rng(11)
+    x, y, vx, vy = _grains_with_direction(-12.0, 300, rng)
+    ang = rng.uniform(-np.pi, np.pi, 9700)
+    r = phi_estimators(np.r_[x, rng.uniform(0, 20 * d, 9700)], np.r_[y, rng.uniform(-9 * d, 0, 9700)],
+                       np.r_[vx, 0.002 * np.cos(ang)], np.r_[vy, 0.002 * np.sin(ang)], d=d, theta=THETA)
+    assert r["n_grains"] == 300 and r["phi1"] == pytest.approx(THETA + 12, abs=1e-9)
+
+
 def test_phi1_weighs_grains_phi2_weighs_cells():
     # region A: 2 cells × 200 grains at α = −10°, region B: 2 cells × 20 grains at α = −30°
     c = 1.5 * d
