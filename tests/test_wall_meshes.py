@@ -62,6 +62,17 @@ def test_element_size_bounds_every_edge():
     validate_mesh(m, name="base", min_angle_deg=45 - 1e-9)
 
 
+def test_rectangle_covers_a_slanted_parallelogram_facing_u_cross_v():
+    u, v = np.array([0.3, 0.1, 0.0]), np.array([0.0, 0.05, 0.2])
+    m = rectangle((1.0, 2.0, 3.0), u, v, element_size=0.04)
+    n = np.cross(u, v)
+    assert m.areas().sum() == pytest.approx(np.linalg.norm(n), rel=1e-12)
+    validate_mesh(m, name="slanted", normal=n)
+    assert len(m.triangles) == 2 * math.ceil(np.linalg.norm(u) / 0.04) * math.ceil(np.linalg.norm(v) / 0.04)
+    with pytest.raises(MeshError, match="not parallel"):
+        rectangle((0, 0, 0), u, 2 * u)
+
+
 @pytest.mark.parametrize("kwargs, word", [
     ({"L": -1.0}, "L"), ({"W": 0.0}, "W"), ({"H": float("nan")}, "H"),
     ({"element_size": 0.0}, "element_size"),
