@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gzip
+import itertools
 import importlib.metadata
 import os
 import shutil
@@ -597,3 +598,264 @@ def test_real_liggghts(tmp_path):
     np.testing.assert_allclose(np.unique(frames[0]["z"]), [0.032, 0.048])
     check_falling(frames)
     assert dump_info(path)["atoms"] == [50] * 5
+
+
+# --------------------------------------------------------------------------------------
+# 4. the fast text path: every atom-block parser reads and rejects exactly the same
+# --------------------------------------------------------------------------------------
+
+import importlib.util  # noqa: E402
+import struct  # noqa: E402
+
+from granflow.postproc import dump as dump_mod  # noqa: E402
+
+PARSERS = [p for p in dump_mod.TEXT_PARSERS
+           if p == "numpy" or importlib.util.find_spec(p) is not None]
+
+
+@pytest.fixture(params=PARSERS)
+def parser(request, monkeypatch):
+    monkeypatch.setenv("GRANFLOW_DUMP_PARSER", request.param)
+    return request.param
+
+
+@pytest.mark.parametrize("style", ["lammps", "liggghts"])
+def test_fast_path_large_frames(tmp_path, parser, style):
+    """3000-atom frames (several parser threads' blocks), both engines' spacing, changing
+    counts, a 0-atom frame: the same float64 values as float() of every token."""
+    counts = [3000, 2999, 0, 3001]
+    tables = [atoms_table(n, 50 * k) for k, n in enumerate(counts)]
+    text = "".join(frame_text(50 * k, t, style) for k, t in enumerate(tables))
+    path = write(tmp_path / "big.dump", text)
+    frames = read_frames(path)
+    assert [f.natoms for f in frames] == counts
+    blocks = text.split("ITEM: ATOMS")[1:]
+    for f, block in zip(frames, blocks):
+        rows = [line.split() for line in block.splitlines()[1:] if not line.startswith("ITEM")]
+        rows = rows[: f.natoms]
+        want = np.array([[float(v) for v in r] for r in rows]).reshape(f.natoms, len(COLS))
+        for i, name in enumerate(COLS):
+            np.testing.assert_array_equal(f[name], want[:, i])
+            assert f[name].flags.writeable and f[name].flags.c_contiguous
+
+
+def test_fast_path_liggghts_trailing_space_quirks(tmp_path, parser):
+    """Trailing spaces, a missing trailing space on one line, padding with several spaces
+    and a tab: all read as whitespace runs (the line-by-line path takes what the CSV
+    parser refuses)."""
+    t = atoms_table(6, 0)
+    text = frame_text(0, t, "liggghts")
+    lines = text.splitlines(keepends=True)
+    lines[10] = lines[10].rstrip(" \n") + "\n"  # no trailing space on atom line 2
+    lines[11] = "  " + lines[11].replace(" ", "   ", 2)  # padded
+    lines[12] = lines[12].replace(" ", "\t", 1)
+    f = next(iter_frames(write(tmp_path / "q.dump", "".join(lines))))
+    assert_matches(f, t)
+
+
+ERROR_CASES = {
+    "short line": lambda ls: ls.__setitem__(11, " ".join(ls[11].split()[:-1]) + "\n"),
+    "long line": lambda ls: ls.__setitem__(11, ls[11].rstrip("\n") + " 7\n"),
+    "word": lambda ls: ls.__setitem__(12, ls[12].replace("0.004", "abc")),
+    "blank line in atoms": lambda ls: ls.__setitem__(12, "\n"),
+    "count too small": lambda ls: ls.__setitem__(3, "4\n"),
+    "count too large": lambda ls: ls.__setitem__(3, "6\n"),
+    "cut mid line": lambda ls: ls.__delitem__(slice(2 * FRAME_LINES - 1, None)) or ls.append("1 1 0."),
+}
+
+
+@pytest.mark.parametrize("style", ["lammps", "liggghts"])
+@pytest.mark.parametrize("case", sorted(ERROR_CASES))
+def test_fast_path_errors_match_line_by_line(tmp_path, monkeypatch, style, case):
+    """Each parser raises the DumpError the line-by-line (numpy) reader raises."""
+    text, _ = three_frames(style)
+    lines = text.splitlines(keepends=True)
+    ERROR_CASES[case](lines)
+    path = write(tmp_path / "bad.dump", "".join(lines))
+    got = {}
+    for name in PARSERS:
+        monkeypatch.setenv("GRANFLOW_DUMP_PARSER", name)
+        with pytest.raises(DumpError) as e:
+            read_frames(path)
+        got[name] = str(e.value)
+    assert len(set(got.values())) == 1, got
+
+
+def test_unknown_parser_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("GRANFLOW_DUMP_PARSER", "fortran")
+    with pytest.raises(ValueError, match="GRANFLOW_DUMP_PARSER"):
+        read_frames(write(tmp_path / "d", three_frames()[0]))
+
+
+def _first_atom(frame: Frame) -> float:
+    return float(frame["x"].sum())
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_map_frames_matches_serial(tmp_path, compress):
+    counts = [40, 41, 0, 39, 40, 38, 42]
+    tables = [atoms_table(n, 50 * k) for k, n in enumerate(counts)]
+    text = frame_text(0, tables[0], units="si", time=0.0) + "".join(
+        frame_text(50 * k, t, "liggghts", time=k * 1e-4) for k, t in enumerate(tables) if k)
+    path = write(tmp_path / "m.dump", text.replace("radius \n", "radius\n", 1)
+                 .replace("ITEM: ATOMS id type x y z vx vy vz omegax omegay omegaz radius\n",
+                          "ITEM: ATOMS id type x y z vx vy vz omegax omegay omegaz radius \n"),
+                 compress)
+    serial = [_first_atom(f) for f in iter_frames(path)]
+    assert dump_mod.map_frames(_first_atom, path, processes=2) == serial
+    units = dump_mod.map_frames(_units_of, path, processes=2)
+    assert units == [("si", k) for k in range(len(counts))]
+
+
+def _units_of(frame: Frame) -> tuple:
+    return frame.units, frame.index
+
+
+def test_map_frames_reports_the_global_frame_and_line(tmp_path):
+    text, _ = three_frames()
+    lines = text.splitlines(keepends=True)
+    bad = atom_line(2, 1)
+    lines[bad - 1] = lines[bad - 1].replace("0.004", "abc")
+    path = write(tmp_path / "bad.dump", "".join(lines))
+    with pytest.raises(DumpError, match="non-numeric value 'abc'") as e:
+        dump_mod.map_frames(_first_atom, path, processes=2)
+    check_error(e.value, path, 2, bad)
+
+
+# --------------------------------------------------------------------------------------
+# 5. binary dumps, written by the engines
+# --------------------------------------------------------------------------------------
+
+BINARY_DECK = LAMMPS_DECK.replace(
+    "dump d all custom 50 {dump} id type x y z vx vy vz omegax omegay omegaz radius",
+    "dump d all custom 50 dump.txt id type x y z vx vy vz omegax omegay omegaz radius\n"
+    "dump b all custom 50 dump.bin id type x y z vx vy vz omegax omegay omegaz radius\n"
+    "dump_modify d units yes time yes\n"
+    "dump_modify b units yes time yes",
+).format(dump="", modify="", between="")
+
+
+@pytest.fixture(scope="module")
+def lammps_binary(tmp_path_factory) -> Path:
+    if LAMMPS is None:
+        pytest.skip("LAMMPS wheel (lammps + mpich) not installed")
+    cmd, env = LAMMPS
+    where = tmp_path_factory.mktemp("binary")
+    run_engine(cmd + ["-screen", "none"], BINARY_DECK, where, env)
+    return where
+
+
+def test_real_lammps_binary_matches_text(lammps_binary):
+    """The same run dumped twice: binary holds the doubles, text %g (6 digits) of them."""
+    txt, binp = lammps_binary / "dump.txt", lammps_binary / "dump.bin"
+    raw = binp.read_bytes()
+    assert raw[:18] == struct.pack("<q", -10) + b"DUMPCUSTOM"  # the magic LAMMPS writes
+    assert dump_mod.dump_format(binp) == "binary" and dump_mod.dump_format(txt) == "text"
+    a, b = read_frames(txt), read_frames(binp)
+    assert [f.timestep for f in b] == [f.timestep for f in a] == [0, 50, 100, 150, 200]
+    for fa, fb in zip(a, b):
+        assert fb.names == fa.names == COLS
+        assert (fb.natoms, fb.boundary, fb.units, fb.tilt) == (fa.natoms, fa.boundary, "si", None)
+        assert fa.units == "si"
+        assert fb.time == pytest.approx(fa.time, rel=1e-12, abs=0)  # text: %g-like digits
+        np.testing.assert_array_equal(fb.box, fa.box)  # %.16e: exact
+        for name in ("id", "type", "radius"):
+            np.testing.assert_array_equal(fb[name], fa[name])
+        for name in COLS:
+            # %g keeps 6 significant digits: |text - double| <= 5e-6 |double|
+            np.testing.assert_allclose(fa[name], fb[name], rtol=5e-6, atol=0)
+            assert fb[name].flags.c_contiguous and fb[name].dtype == np.float64
+    check_falling(b)
+    info_t, info_b = dump_info(txt), dump_info(binp)
+    assert {**info_b, "path": ""} == {**info_t, "path": ""}
+    assert dump_mod.map_frames(_first_atom, binp, processes=2) == [_first_atom(f) for f in b]
+
+
+def test_real_lammps_binary_truncated(lammps_binary, tmp_path):
+    binp = lammps_binary / "dump.bin"
+    starts = dump_mod.frame_offsets(binp)
+    assert [s.timestep for s in starts] == [0, 50, 100, 150, 200]
+    raw = binp.read_bytes()
+    size = len(raw) - starts[-1].offset  # bytes per frame
+    for cut, what in ((starts[3].offset + size // 2, "atoms"),  # in the atom values
+                      (starts[3].offset + 30, "reading the"),  # in the header
+                      (starts[3].offset + 4, "timestep")):
+        path = tmp_path / f"cut{cut}.bin"
+        path.write_bytes(raw[:cut])
+        for reader in (read_frames, dump_info):
+            with pytest.raises(DumpError, match="ends inside the frame") as e:
+                reader(path)
+            assert e.value.frame == 3 and e.value.line is None
+            assert what in str(e.value) and path.name in str(e.value)
+            assert f"frame 3, byte {e.value.offset}:" in str(e.value)
+            assert starts[3].offset <= e.value.offset <= cut
+        assert [f.timestep for f in itertools.islice(iter_frames(path), 3)] == [0, 50, 100]
+
+
+def test_binary_garbage_after_frames(lammps_binary, tmp_path):
+    path = tmp_path / "junk.bin"
+    path.write_bytes((lammps_binary / "dump.bin").read_bytes() + b"ITEM: TIMESTEP\n")
+    with pytest.raises(DumpError, match="frame 5, byte") as e:
+        read_frames(path)
+    assert "DUMPCUSTOM" in str(e.value)
+
+
+def test_truncate_dump_binary_and_resume_join(lammps_binary, tmp_path):
+    """runner.truncate_dump cuts a binary dump at the restart step, a torn frame with it,
+    and keeps the kept frames aside (LAMMPS rewrites a binary dump: no append)."""
+    from granflow import runner
+
+    raw = (lammps_binary / "dump.bin").read_bytes()
+    starts = dump_mod.frame_offsets(lammps_binary / "dump.bin")
+    path = tmp_path / "dump.atoms.bin"
+    path.write_bytes(raw[: starts[4].offset - 100])  # killed while writing frame 3 (step 150)
+    runner.truncate_dump(path, 200)  # the restart is at step 200: frame 3 is torn, cut it
+    part = path.with_name(path.name + runner.DUMP_PART)
+    assert not path.exists() and part.read_bytes() == raw[: starts[3].offset]
+    path.write_bytes(raw[starts[3].offset:])  # what the resumed engine writes from step 150
+    runner.join_resumed_dump(path)
+    assert path.read_bytes() == raw and not part.exists()
+    assert [f.timestep for f in iter_frames(path)] == [0, 50, 100, 150, 200]
+    runner.truncate_dump(path, 100)  # an intact file: cut before step 100
+    assert part.read_bytes() == raw[: starts[2].offset]
+    runner.join_resumed_dump(path)  # the engine never started: the frames come back
+    assert path.read_bytes() == raw[: starts[2].offset]
+
+
+def test_truncate_dump_text_with_time_items(tmp_path):
+    """A text dump is cut in place before the frame's first header item (TIME, not
+    TIMESTEP), so no dangling 'ITEM: TIME' is left for the resumed run."""
+    from granflow import runner
+
+    t = atoms_table(3, 0)
+    frames = [frame_text(s, t, time=s * 1e-4) for s in (0, 50, 100)]
+    path = write(tmp_path / "dump.atoms", "".join(frames) + frames[0][:40])
+    runner.truncate_dump(path, 100)
+    assert path.read_text() == "".join(frames[:2])
+    runner.truncate_dump(path, 500)  # nothing at or after 500: untouched
+    assert path.read_text() == "".join(frames[:2])
+
+
+@pytest.mark.liggghts
+@pytest.mark.skipif(LIGGGHTS is None, reason="LIGGGHTS (liggghts) not installed")
+def test_real_liggghts_binary(tmp_path):
+    """LIGGGHTS 3.8 writes the pre-2019 LAMMPS layout: no magic, no column names."""
+    deck = LIGGGHTS_DECK.replace(
+        "dump d all custom 50 dump.liggghts",
+        "dump b all custom 50 dump.bin id type x y z vx vy vz omegax omegay omegaz radius\n"
+        "dump d all custom 50 dump.liggghts")
+    run_engine([LIGGGHTS], deck, tmp_path)
+    binp = tmp_path / "dump.bin"
+    assert dump_mod.dump_format(binp) == "binary-legacy"
+    assert struct.unpack("<q", binp.read_bytes()[:8])[0] == 0  # the first timestep, no magic
+    assert dump_info(binp)["columns"] == [f"c{k}" for k in range(1, 13)]
+    a, b = read_frames(tmp_path / "dump.liggghts"), read_frames(binp, columns=COLS)
+    assert [f.timestep for f in b] == [f.timestep for f in a] == [0, 50, 100, 150, 200]
+    for fa, fb in zip(a, b):
+        assert fb.names == COLS and fb.boundary == fa.boundary == ("pp", "pp", "ff")
+        np.testing.assert_array_equal(fb.box, fa.box)
+        for name in COLS:
+            np.testing.assert_allclose(fa[name], fb[name], rtol=5e-6, atol=0)
+    check_falling(b)
+    with pytest.raises(DumpError, match="12 values per atom but 3 column names"):
+        read_frames(binp, columns=["id", "x", "y"])
