@@ -673,7 +673,13 @@ def wave_speeds(dH, x, t, *, v_max: float | None = None, v_min: float | None = N
         raise ValueError(f"wave_speeds: need 0 < v_min ({v_min:.3g}) < v_max ({v_max:.3g}) m/s")
     mags = np.geomspace(v_min, v_max, n_speeds)
     speeds = np.concatenate([-mags[::-1], mags])
+    if t.size < min_frames:
+        raise ValueError(f"wave_speeds: {t.size} frames, fewer than min_frames = {min_frames}")
     S = np.array([_semblance(field, x, t, c, min_frames) for c in speeds])
+    for sign, name in ((1, "downstream"), (-1, "upstream")):
+        if not np.any(np.isfinite(S[np.sign(speeds) == sign])):
+            raise ValueError(f"wave_speeds: no {name} line crosses {min_frames} frames with data "
+                             "(δH all NaN, or too few frames)")
 
     def best(sign: int) -> tuple[float, float, float]:
         side = np.flatnonzero(np.sign(speeds) == sign)

@@ -294,6 +294,15 @@ def test_wave_speeds_recover_both_families():
     assert w.semblance_up > 0.8  # the long wave holds most of the variance
 
 
+def test_wave_speeds_refuse_too_few_frames_or_no_data():
+    x, t = np.linspace(0, 0.5, 51), np.arange(0, 0.05, 0.01)
+    with pytest.raises(ValueError, match="fewer than min_frames"):
+        wave_speeds(np.zeros((t.size, x.size)), x, t)
+    t = np.arange(0, 1, 0.01)
+    with pytest.raises(ValueError, match="no downstream line"):
+        wave_speeds(np.full((t.size, x.size), np.nan), x, t)
+
+
 def test_surface_height_field_follows_a_travelling_bump():
     rng = np.random.default_rng(7)
     c, times = 0.05, np.arange(0, 1.0, 0.1)
