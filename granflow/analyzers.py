@@ -90,3 +90,28 @@ ANALYZERS: dict[str, Analyzer] = {
 
 #: Campaign-level fits, experiment -> function(rows of results.csv as dicts) -> dict.
 CAMPAIGN_FITS: dict[str, Fit] = {"ssh-periodic": ssh_equation}
+
+
+def avalanche(run_dir: Path) -> dict[str, float]:
+    """α, β, ⟨v⟩_max, L_max of a 2D avalanche (postproc.runout, §7.4.3)."""
+    from granflow.postproc import runout
+
+    r = runout.analyze_run(Path(run_dir)).record
+    return {"alpha": r["alpha"], "beta": r["beta"], "tan_phi": r["tan_phi"],
+            "v_mean_max_m_per_s": r["v_mean_max_m_per_s"], "L_max_d": r["L_max_d"],
+            "H_max_d": r["H_max_d"], "L_cm_d": r["L_cm_d"], "H_cm_d": r["H_cm_d"],
+            "stop_t_s": r["stop"]["t_s"], "stopped": float(r["stop"]["criterion_met"]),
+            "all_accounted_for": float(r["counts"]["all_accounted_for"])}
+
+
+def runout_trends(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """α, β, ⟨v⟩_max and L_max against ln N over the campaign (thesis figs. 7.17-7.19)."""
+    from granflow.postproc import runout
+
+    n = [float(r["N"]) for r in rows]
+    return {k: runout.trend_vs_n(n, [float(r[k]) for r in rows])
+            for k in ("alpha", "beta", "v_mean_max_m_per_s", "L_max_d")}
+
+
+ANALYZERS["avalanche"] = avalanche
+CAMPAIGN_FITS["avalanche"] = runout_trends
