@@ -11,12 +11,10 @@ runs of one engine start from the same state, with 1 and 2 MPI ranks. Throughput
 with A atoms`` line in the run's log: setup (reading the restart, the first neighbour
 list) is excluded. Each run is checked for a constant atom count.
 
-(b) Dump reading. A LAMMPS-style text dump (``ITEM:`` headers, atom values ``%g`` as
-LAMMPS writes them, columns id type x y z vx vy vz omegax omegay omegaz radius) of
-``--atoms`` atoms per frame and about ``--dump-mb`` MB is generated with numpy in a
-temporary directory and read, with the page cache warm (one ``cat`` first), by
-``cat FILE > /dev/null``, by ``granflow.postproc.dump.iter_frames`` and by pandas' C
-parser in two ways (see ``PANDAS_NOTES``).
+(b) Dump reading: ``bench/reader_bench.py``. A dump of ``--atoms`` grains per frame and
+about ``--dump-mb`` MB, as text, gzip and LAMMPS binary, read by cat, granflow (1 and N
+processes), pandas, polars, pyarrow and OVITO, each in its own process (MB/s, frames/s,
+peak memory), and the SSH profile binning of one frame.
 
 Results go to ``bench/results/bench.json`` (``bench-quick.json`` with ``--quick``),
 written atomically, and a table is printed. Run from the repository root:
@@ -29,8 +27,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import io
-import itertools
 import json
 import math
 import os
@@ -43,7 +39,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -69,25 +65,6 @@ BREAKDOWN_LIGGGHTS = re.compile(r"^(\w+)\s+time \(%\) = ([-+0-9.eE]+) \(([-+0-9.
 SECTION_NAMES = {"Outpt": "Output"}
 #: Cores busy with other processes above which the figures are flagged as disturbed.
 BUSY_WARN = 0.3
-# Columns of the generated dump, as granular dumps carry them.
-DUMP_COLUMNS = "id type x y z vx vy vz omegax omegay omegaz radius".split()
-DUMP_HEADER_LINES = 9  # TIMESTEP(2) + NUMBER OF ATOMS(2) + BOX BOUNDS(4) + ATOMS(1)
-PANDAS_NOTES = {
-    "pandas per frame": (
-        "streams like iter_frames: the 9 header lines by readline, the atom block as "
-        "natoms raw lines (itertools.islice on a binary handle, joined), parsed by "
-        "pandas.read_csv(BytesIO(block), sep=' ', header=None, engine='c', "
-        "dtype=float64) and split into float64 column arrays; no validation"
-    ),
-    "pandas whole file": (
-        "one pandas.read_csv(path, sep=' ', header=None, engine='c', dtype=float64, "
-        "skiprows=<set of every header line>) over the whole file, the layout (9 header "
-        "lines, fixed atom count) known in advance; all frames in memory at once; no "
-        "validation. pandas tests every line against the skip set, which makes this "
-        "slower than the per-frame way"
-    ),
-}
-
 
 def log(msg: str) -> None:
     print(msg, flush=True)
@@ -216,7 +193,8 @@ def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
         if not restarts:
             raise RuntimeError(f"{settle_dir}: the settling run wrote no restart file")
         restart = restarts[-1]
-        state = settled_state(settle_dir / templater.DUMP_FILE, p_timed["d"], plan["box"])
+        dump = settle_dir / templater.load_run(settle_dir)["run"]["dump_file"]
+        state = settled_state(dump, p_timed["d"], plan["box"])
         result["engine_version"] = rec["engine_version"]
         result["settle"] = {
             "np": np_settle, "wall_time_s": rec["wall_time_s"],
@@ -287,132 +265,13 @@ def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
 # --------------------------------------------------------------------------------------
 
 
-def write_dump(path: Path, target_bytes: int, natoms: int, seed: int = 1) -> dict[str, Any]:
-    """A LAMMPS-style text dump of about ``target_bytes``, every frame different."""
-    rng = np.random.default_rng(seed)
-    fmt = "%d %d" + " %g" * (len(DUMP_COLUMNS) - 2)  # LAMMPS's default: ints %d, floats %g
-    box = ((0.0, 0.168), (0.0, 0.08), (0.0, 0.3))
-    table = np.empty((natoms, len(DUMP_COLUMNS)))
-    table[:, 1] = 1
-    table[:, 11] = 0.004
-    written, frames = 0, 0
-    with open(path, "w") as fh:
-        while written < target_bytes:
-            table[:, 0] = rng.permutation(natoms) + 1  # engines do not sort
-            for k, (lo, hi) in enumerate(box):
-                table[:, 2 + k] = lo + (hi - lo) * rng.random(natoms)
-            table[:, 5:8] = 0.1 * rng.standard_normal((natoms, 3))
-            table[:, 8:11] = 10.0 * rng.standard_normal((natoms, 3))
-            head = [f"ITEM: TIMESTEP\n{frames * 1000}\nITEM: NUMBER OF ATOMS\n{natoms}\n",
-                    "ITEM: BOX BOUNDS pp ff ff\n"]
-            head += [f"{lo:.16e} {hi:.16e}\n" for lo, hi in box]
-            head.append("ITEM: ATOMS " + " ".join(DUMP_COLUMNS) + "\n")
-            text = "".join(head) + "\n".join([fmt % tuple(r) for r in table.tolist()]) + "\n"
-            fh.write(text)
-            written += len(text)  # ASCII: characters = bytes
-            frames += 1
-    return {"frames": frames, "atoms_per_frame": natoms, "bytes": path.stat().st_size}
+def dump_bench(mb: float, natoms: int, repeat: int, work: Path,
+               procs: int | None = None) -> dict[str, Any]:
+    """The reader table of bench/reader_bench.py, with the other-load figure per run."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import reader_bench
 
-
-def read_cat(path: Path) -> None:
-    subprocess.run(f"cat '{path}' > /dev/null", shell=True, check=True)
-
-
-def read_granflow(path: Path) -> list[np.ndarray]:
-    first = None
-    for frame in iter_frames(path):
-        if first is None:
-            first = [frame[c] for c in DUMP_COLUMNS]
-    return first
-
-
-def read_pandas_per_frame(path: Path) -> list[np.ndarray]:
-    import pandas as pd
-
-    first = None
-    with open(path, "rb") as fh:
-        while True:
-            head = list(itertools.islice(fh, DUMP_HEADER_LINES))
-            if not head:
-                break
-            natoms = int(head[3])
-            block = b"".join(itertools.islice(fh, natoms))
-            df = pd.read_csv(io.BytesIO(block), sep=" ", header=None, engine="c",
-                             dtype=np.float64)
-            cols = [df[c].to_numpy() for c in df.columns]
-            if first is None:
-                first = cols
-    return first
-
-
-def read_pandas_whole(path: Path, frames: int, natoms: int) -> list[np.ndarray]:
-    import pandas as pd
-
-    per = DUMP_HEADER_LINES + natoms
-    skip = {k * per + j for k in range(frames) for j in range(DUMP_HEADER_LINES)}
-    df = pd.read_csv(path, sep=" ", header=None, engine="c", dtype=np.float64, skiprows=skip)
-    if len(df) != frames * natoms:
-        raise RuntimeError(f"pandas read {len(df)} rows, expected {frames * natoms}")
-    return [df[c].to_numpy()[:natoms] for c in df.columns]
-
-
-def dump_bench(mb: float, natoms: int, repeat: int, work: Path) -> dict[str, Any]:
-    path = work / "bench.dump"
-    log(f"  generating a ~{mb:g} MB dump of {natoms} atoms per frame ...")
-    t0 = time.perf_counter()
-    meta = write_dump(path, int(mb * 1e6), natoms)
-    meta["generate_s"] = round(time.perf_counter() - t0, 2)
-    size_mb = meta["bytes"] / 1e6
-    log(f"  {size_mb:.1f} MB, {meta['frames']} frames, generated in {meta['generate_s']:.1f} s")
-    read_cat(path)  # warm the page cache (it is warm after writing too, unless evicted)
-    readers: dict[str, Callable[[], Any]] = {
-        "cat > /dev/null": lambda: read_cat(path),
-        "granflow iter_frames": lambda: read_granflow(path),
-    }
-    try:
-        import pandas
-
-        meta["pandas_version"] = pandas.__version__
-        readers["pandas per frame"] = lambda: read_pandas_per_frame(path)
-        readers["pandas whole file"] = lambda: read_pandas_whole(path, meta["frames"], natoms)
-    except ImportError:
-        meta["pandas_version"] = None
-        log("  pandas is not installed: its readers are skipped (pip install pandas)")
-    times: dict[str, list[float]] = {name: [] for name in readers}
-    others: dict[str, list[float | None]] = {name: [] for name in readers}
-    firsts: dict[str, Any] = {}
-    for rep in range(repeat):
-        for name, fn in readers.items():
-            with OtherLoad() as other:
-                t0 = time.perf_counter()
-                got = fn()
-                times[name].append(time.perf_counter() - t0)
-            others[name].append(other.cores)
-            if rep == 0 and got is not None:
-                firsts[name] = got
-            log(f"  {name}: {size_mb / times[name][-1]:.1f} MB/s "
-                f"({times[name][-1]:.2f} s, {rep + 1}/{repeat})")
-    # every Python reader must have read the same numbers
-    ref = firsts.get("granflow iter_frames")
-    agree = {}
-    for name, cols in firsts.items():
-        agree[name] = bool(ref is not None and len(cols) == len(ref)
-                           and all(np.array_equal(a, b) for a, b in zip(cols, ref)))
-    out: dict[str, Any] = {**meta, "mb": size_mb, "readers": {}}
-    for name, ts in times.items():
-        out["readers"][name] = {
-            "best_mb_s": size_mb / min(ts),
-            "median_mb_s": size_mb / statistics.median(ts),
-            "times_s": [round(t, 4) for t in ts],
-            "other_process_cores": others[name],
-            "first_frame_matches_granflow": agree.get(name),
-            "method": PANDAS_NOTES.get(name, {
-                "cat > /dev/null": "coreutils cat of the whole file, in a shell, to /dev/null",
-                "granflow iter_frames": "for frame in iter_frames(path): ... (all columns "
-                                        "parsed to float64, every frame validated)",
-            }.get(name, "")),
-        }
-    return out
+    return reader_bench.bench(mb, natoms, repeat, work, procs, other_load=OtherLoad)
 
 
 # --------------------------------------------------------------------------------------
@@ -458,22 +317,10 @@ def print_tables(res: dict[str, Any]) -> None:
                       f"height {st['height_d']:.1f} d, mean vx {st['mean_vx_m_s']:.3f} m/s")
     dump = res.get("dump")
     if dump:
+        import reader_bench  # on sys.path since dump_bench
+
         print()
-        print(f"Dump reading: {dump['mb']:.1f} MB (10^6 bytes), {dump['frames']} frames x "
-              f"{dump['atoms_per_frame']} atoms x {len(DUMP_COLUMNS)} columns, warm page cache, "
-              f"{len(next(iter(dump['readers'].values()))['times_s'])} run(s) each")
-        g = dump["readers"]["granflow iter_frames"]["best_mb_s"]
-        head = f"{'reader':<22} {'best MB/s':>10} {'median MB/s':>12} {'vs granflow':>12} " \
-               f"{'same values':>12} {'disturbed':>10}"
-        print(head)
-        print("-" * len(head))
-        for name, r in dump["readers"].items():
-            same = r["first_frame_matches_granflow"]
-            same = "" if same is None else ("yes" if same else "NO")
-            oth = [x for x in r["other_process_cores"] if x is not None]
-            dist = f"{sum(1 for x in oth if x > BUSY_WARN)}/{len(r['times_s'])}"
-            print(f"{name:<22} {r['best_mb_s']:>10.1f} {r['median_mb_s']:>12.1f} "
-                  f"{r['best_mb_s'] / g:>11.2f}x {same:>12} {dist:>10}")
+        reader_bench.print_table(dump, BUSY_WARN)
     print()
 
 
@@ -498,8 +345,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ranks", default="1,2", help="MPI rank counts, comma-separated (default 1,2)")
     ap.add_argument("--engines", default=",".join(ENGINES), help="default lammps,liggghts")
     ap.add_argument("--repeat", type=int, help="timed repeats of each measurement (default 3)")
-    ap.add_argument("--dump-mb", type=float, help="size of the generated dump in MB (default 500)")
+    ap.add_argument("--dump-mb", type=float, help="size of the generated dump in MB (default 600)")
     ap.add_argument("--atoms", type=int, default=60000, help="atoms per dump frame (default 60000)")
+    ap.add_argument("--dump-procs", type=int,
+                    help="processes of the map_frames reader rows (default: the CPU count)")
     ap.add_argument("--no-engines", action="store_true", help="skip (a)")
     ap.add_argument("--no-dump", action="store_true", help="skip (b)")
     ap.add_argument("--out", type=Path,
@@ -508,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep the temporary directory")
     args = ap.parse_args(argv)
     quick = {"steps": 1000, "settle": 0.02, "dump_mb": 50.0, "repeat": 1}
-    full = {"steps": 5000, "settle": None, "dump_mb": 500.0, "repeat": 3}
+    full = {"steps": 5000, "settle": None, "dump_mb": 600.0, "repeat": 3}
     for key, value in (quick if args.quick else full).items():
         if getattr(args, key) is None:
             setattr(args, key, value)
@@ -554,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
                     engine, ranks, args.steps, args.repeat, args.settle, work)
         if not args.no_dump:
             log(f"(b) dump reading, {args.repeat} run(s) per reader")
-            res["dump"] = dump_bench(args.dump_mb, args.atoms, args.repeat, work)
+            res["dump"] = dump_bench(args.dump_mb, args.atoms, args.repeat, work, args.dump_procs)
     finally:
         if args.keep:
             log(f"kept {work}")
@@ -570,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
     busy += [run["other_process_cores"] or 0.0 for e in (res.get("engines") or {}).values()
              for r in e.get("ranks", {}).values() for run in r["runs"]]
     busy += [x or 0.0 for r in (res.get("dump") or {}).get("readers", {}).values()
-             for x in r["other_process_cores"]]
+             for x in r.get("other_process_cores", [])]
     if busy and max(busy) > BUSY_WARN:
         print(f"warning: other processes kept up to {max(busy):.2f} cores busy during the "
               "benchmark: the figures of the disturbed runs are low (rerun on a quiet machine)")
