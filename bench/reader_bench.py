@@ -184,8 +184,8 @@ def _child(name: str, path: str, procs: int) -> dict[str, Any]:
                     convert_options=pcsv.ConvertOptions(column_types={k: pa.float64() for k in keys}))
     elif name == "OVITO":
         from ovito.io import import_file
-    elif name.startswith("granflow") and "procs" not in name:
-        dump.text_parser()  # the import of polars happens in the timed loop otherwise
+    if name.startswith("granflow") and dump.text_parser() != "numpy":
+        __import__(dump.text_parser())  # imported before the clock starts, as for the others
     rss0 = _rss_mb()
     t0 = time.perf_counter()
     if name.startswith("granflow") and "procs" in name:
@@ -435,6 +435,28 @@ def print_table(res: dict[str, Any], busy_warn: float = 0.3) -> None:
           "busy: most cores other processes kept busy during a run)")
 
 
+def markdown_table(res: dict[str, Any]) -> str:
+    """The reader table as Markdown (for bench/README.md and docs/performance.md)."""
+    ovito = res["readers"].get("OVITO", {})
+    out = ["| reader | file | MB/s | frames/s | vs OVITO | peak RSS (MB) | other load (cores) |",
+           "|---|---|---|---|---|---|---|"]
+    for name, r in res["readers"].items():
+        if "best_s" not in r:
+            out.append(f"| {name} | {r['file']} | skipped: {r.get('skipped')} | | | | |")
+            continue
+        vs = ""
+        if "frames_per_s" in ovito:
+            vs = f"{r['frames_per_s'] / ovito['frames_per_s']:.2f}×"
+        busy = [c for c in r["other_process_cores"] if c is not None]
+        rss = f"{r['peak_rss_mb']:.0f}" if r.get("peak_rss_mb") else ""
+        label = name.replace("N procs", f"{res['procs']} procs")
+        out.append(f"| {label} | {r['file']} | {r['best_mb_s']:.0f} | {r['frames_per_s']:.1f} | "
+                   f"{vs} | {rss} | {max(busy):.1f} |" if busy else
+                   f"| {label} | {r['file']} | {r['best_mb_s']:.0f} | {r['frames_per_s']:.1f} | "
+                   f"{vs} | {rss} | |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dump-mb", type=float, default=600.0)
@@ -444,21 +466,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--readers", help="comma-separated subset of: " + ", ".join(READERS))
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
     ap.add_argument("--tmpdir", type=Path)
+    ap.add_argument("--markdown", type=Path, metavar="JSON",
+                    help="print the table of an earlier --out file as Markdown and exit")
     ap.add_argument("--child", nargs=3, metavar=("NAME", "PATH", "PROCS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         print(json.dumps(_child(args.child[0], args.child[1], int(args.child[2]))), flush=True)
         os._exit(0)  # pyarrow's thread pool can abort in interpreter teardown
+    if args.markdown:
+        print(markdown_table(json.loads(args.markdown.read_text())))
+        return 0
     readers = [r.strip() for r in args.readers.split(",")] if args.readers else None
     for r in readers or []:
         if r not in READERS:
             ap.error(f"unknown reader {r!r}")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from run_bench import OtherLoad, _busy_cores  # the other-load measure of make bench
+
     work = Path(tempfile.mkdtemp(prefix="granflow-reader-bench.", dir=args.tmpdir))
+    busy0 = _busy_cores()
     try:
-        res = bench(args.dump_mb, args.atoms, args.repeat, work, args.procs, readers)
+        res = bench(args.dump_mb, args.atoms, args.repeat, work, args.procs, readers,
+                    other_load=OtherLoad)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     res["loadavg_end"] = list(os.getloadavg())
+    res["busy_cores_start"] = busy0
     if args.out:
         from granflow.io import atomic_write_text
 
