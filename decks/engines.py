@@ -7,6 +7,9 @@ tangential law F_t = −min(γ_t |v_s|, μ|F_n|) or a Cundall spring F_t = −mi
 - LAMMPS ``pair_style granular``: ``hooke KN GAMMA_N`` with ``damping velocity`` makes the
   damping absolute (the default ``viscoelastic`` scales it by the overlap). Its tangential
   damping is given as a ratio to the normal one: x_γt = γ_t/γ_n.
+- LAMMPS ``pair_style gran/hooke`` (faster; chosen by decks/tuning.py for grains of one
+  mass with the regularized Coulomb law): the same law with the damping per unit m_eff,
+  γ/m_eff for grain pairs (m_eff = m/2) and γ/m for walls.
 - LIGGGHTS 3.8 ``model hooke/stiffness`` with ``absolute_damping on`` reads k_n, k_t,
   γ_n, γ_t from ``fix property/global`` entries named kn, kt, gamman_abs, gammat_abs.
 """
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from . import tuning
 from .params import Params
 
 ENGINES = ("lammps", "liggghts")
@@ -62,7 +66,18 @@ def contact_context(p: Params, engine: str,
         "wall_type": materials.index("wall") + 1 if "wall" in materials else None,
         "base_type": materials.index("base") + 1 if "base" in materials else None,
         "friction_matrix": [pair_friction(a, b, mu, mu_wall) for a in materials for b in materials],
+        **tuning.layout_context(p["d"]),
     }
     if engine == "lammps":
         ctx["xgammat"] = gamma_t / gamma_n if gamma_n > 0 else 0.0
+        ctx["pair_style"] = tuning.lammps_pair_style(p.values, gamma_n)
+        if ctx["pair_style"] == tuning.GRAN_HOOKE:
+            # gran/hooke damps per unit m_eff: m/2 for a pair of equal grains, m on a wall.
+            m = p.derived["m"]
+            ctx.update(
+                gamma_n_pair=tuning.per_unit_mass(gamma_n, m, m),
+                gamma_t_pair=tuning.per_unit_mass(gamma_t, m, m),
+                gamma_n_wall=tuning.per_unit_mass(gamma_n, m),
+                gamma_t_wall=tuning.per_unit_mass(gamma_t, m),
+            )
     return ctx
