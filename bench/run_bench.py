@@ -46,7 +46,7 @@ import numpy as np
 from granflow import runner
 from granflow.decks import params as params_mod
 from granflow.decks import templater
-from granflow.engine_paths import available
+from granflow.engine_paths import available, engine_command, engine_env
 from granflow.io import atomic_write_text
 from granflow.postproc.dump import iter_frames
 
@@ -97,13 +97,18 @@ def parse_log(path: Path) -> dict[str, Any]:
     # thermo rows of the last run: between its "Step ..." header and the Loop line
     start = max((i for i in range(i_loop) if lines[i].split()[:1] == ["Step"]), default=None)
     atoms = []
+    ke_last = None
     if start is not None:
         heads = lines[start].split()
         col = heads.index("Atoms") if "Atoms" in heads else None
+        ke = heads.index("KinEng") if "KinEng" in heads else None
         for line in lines[start + 1:i_loop]:
             parts = line.split()
             if col is not None and len(parts) == len(heads) and parts[0].isdigit():
                 atoms.append(int(float(parts[col])))
+                if ke is not None:
+                    ke_last = float(parts[ke])
+    out["ke_last"] = ke_last
     out["thermo_atoms_min"] = min(atoms) if atoms else None
     out["thermo_atoms_max"] = max(atoms) if atoms else None
     breakdown = {}
@@ -156,36 +161,134 @@ def settled_state(dump: Path, d: float, box: tuple[float, ...]) -> dict[str, Any
     }
 
 
+#: Hand-tuned reference decks (bench/reference/): same physics as the generated deck of
+#: each style, written by hand; they read ``-var restart``, ``-var steps``, ``-var thermo``.
+REFERENCE_DIR = ROOT / "bench" / "reference"
+#: Per engine: (style, the generated deck's overrides, the reference deck). The first
+#: style of each engine is also timed at the thesis's dt (DT_THESIS).
+STYLES: dict[str, list[tuple[str, dict[str, Any], str]]] = {
+    "lammps": [("gran/hooke", {"pair_fast": True}, "lammps_gran_hooke.in"),
+               ("granular", {"pair_fast": False}, "lammps_granular.in")],
+    "liggghts": [("hooke/stiffness", {}, "liggghts.in")],
+}
+#: Goals of issue 7: generated / reference >= 0.95; 2 ranks / 1 rank >= 1.7.
+GOAL_RATIO, GOAL_SPEEDUP = 0.95, 1.7
+#: The time steps compared for simulated time per wall hour: the default and the thesis's.
+DT_DEFAULT, DT_THESIS = "tc/50", "tc/730"
+
+
+def _timed_params(base: dict[str, Any], engine: str, steps: int, settle_steps: int,
+                  dt: str | None, extra: dict[str, Any]) -> params_mod.Params:
+    """bench-box parameters whose run plan resumes at ``settle_steps`` and runs ``steps``.
+
+    At another dt than the settling run's, t_settle is set so that the plan's settling
+    step count is the restart's step (the deck then runs ``upto`` the right step).
+    """
+    over = {**base, **extra}
+    if dt is not None:
+        over["dt"] = dt
+        dt_s = params_mod.resolve(EXPERIMENT, over, engine=engine)["dt"]
+        over["t_settle"] = (settle_steps - 0.5) * dt_s
+    dt_s = params_mod.resolve(EXPERIMENT, over, engine=engine)["dt"]
+    over["t_end"] = (steps - 0.5) * dt_s  # ceil(t_end / dt) = steps
+    over["thermo_every"] = max(1, steps // 20)
+    p = params_mod.resolve(EXPERIMENT, over, engine=engine)
+    plan = templater.run_plan(p)
+    if plan["timed_steps"] != steps or (settle_steps and plan["settle_steps"] != settle_steps):
+        raise RuntimeError(f"plan gives {plan['settle_steps']} + {plan['timed_steps']} steps, "
+                           f"expected {settle_steps} + {steps}")  # pragma: no cover
+    return p
+
+
+def _children_cpu() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed_run(engine: str, run_dir: Path, n: int, restart: Path | None, steps: int,
+               natoms: int, where: str, reference: Path | None = None) -> dict[str, Any]:
+    """One timed run: the generated deck through runner.run, or a reference deck as is."""
+    cpu0 = _children_cpu()
+    if reference is None:
+        with OtherLoad() as other:
+            rec = runner.run(run_dir, np=n, resume=restart is not None, progress=False)
+        log_path, version = run_dir / rec["log"], rec["engine_version"]
+        warnings = [w for w in rec["warnings"] if "different # of processors" not in w]
+    else:
+        shutil.copy2(reference, run_dir / reference.name)
+        cmd = engine_command(engine, reference.name, "log.reference", n) + [
+            "-var", "restart", str(restart), "-var", "steps", str(steps),
+            "-var", "thermo", str(max(1, steps // 20))]
+        with OtherLoad() as other:
+            proc = subprocess.run(cmd, cwd=run_dir, env=engine_env(engine),
+                                  capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{where}: {reference.name} failed ({proc.returncode}): "
+                               f"{(proc.stdout + proc.stderr)[-600:]}")
+        log_path, version, warnings = run_dir / "log.reference", None, []
+    cpu = _children_cpu() - cpu0
+    info = parse_log(log_path)
+    check_atoms(info, natoms, where)
+    if info["procs"] != n or info["steps"] != steps:
+        raise RuntimeError(f"{where}: log says {info['procs']} procs, {info['steps']} steps; "
+                           f"expected {n}, {steps}")
+    pst = info["atoms"] * info["steps"] / info["loop_time_s"]
+    return {
+        "particle_steps_per_s": pst,
+        # CPU time of the engine process(es), setup included: at 1 rank a measure that other
+        # processes sharing the cores barely move (at 2 ranks MPI's busy-waiting counts too).
+        "particle_steps_per_cpu_s": info["atoms"] * info["steps"] / cpu if cpu > 0 else None,
+        "loop_time_s": info["loop_time_s"], "cpu_time_s": round(cpu, 3),
+        "atoms": info["atoms"], "steps": info["steps"], "breakdown": info["breakdown"],
+        "ke_last": info.get("ke_last"), "other_process_cores": other.cores,
+        "engine_version": version, "warnings": warnings,
+    }
+
+
+def _summary(runs: list[dict[str, Any]], n: int) -> dict[str, Any]:
+    vals = [r["particle_steps_per_s"] for r in runs]
+    cpu = [r["particle_steps_per_cpu_s"] for r in runs if r["particle_steps_per_cpu_s"]]
+    pair = [r["breakdown"].get("Pair", {}).get("percent") for r in runs]
+    pair = [x for x in pair if x is not None]
+    others = [r["other_process_cores"] for r in runs if r["other_process_cores"] is not None]
+    return {
+        "np": n,
+        "best_particle_steps_per_s": max(vals),
+        "median_particle_steps_per_s": statistics.median(vals),
+        "per_core_particle_steps_per_s": max(vals) / n,
+        "median_particle_steps_per_cpu_s": statistics.median(cpu) if cpu else None,
+        "disturbed_runs": sum(1 for x in others if x > BUSY_WARN),
+        "other_process_cores_max": max(others) if others else None,
+        "pair_percent_median": statistics.median(pair) if pair else None,
+        "runs": runs,
+    }
+
+
 def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
                  t_settle: float | None, work: Path) -> dict[str, Any]:
-    """Settle once, then ``repeat`` timed runs per rank count from the settled restart."""
+    """Settle once; then, ``repeat`` times and interleaved (so that other load falls alike
+    on all), every style's generated and reference deck at each rank count, and the first
+    style's generated deck at the thesis's dt, all from the settled restart."""
     base: dict[str, Any] = {} if t_settle is None else {"t_settle": t_settle}
     p0 = params_mod.resolve(EXPERIMENT, base, engine=engine)
-    dt = p0["dt"]
-    timed = {**base, "t_end": (steps - 0.5) * dt}  # ceil(t_end / dt) = steps
-    p_timed = params_mod.resolve(EXPERIMENT, timed, engine=engine)
-    plan = templater.run_plan(p_timed)
-    if plan["timed_steps"] != steps:  # pragma: no cover - rounding guard
-        raise RuntimeError(f"asked for {steps} steps, the recipe gives {plan['timed_steps']}")
-    natoms = plan["natoms"]
+    plan0 = templater.run_plan(p0)
+    settle_steps, natoms = plan0["settle_steps"], plan0["natoms"]
+    styles = STYLES[engine]
     result: dict[str, Any] = {
-        "experiment": EXPERIMENT,
-        "natoms": natoms,
-        "lattice": list(plan["lattice"]),
-        "dt_s": dt,
-        "settle_steps": plan["settle_steps"],
-        "timed_steps": steps,
-        "parameters": p_timed.values,
+        "experiment": EXPERIMENT, "natoms": natoms, "lattice": list(plan0["lattice"]),
+        "dt_s": p0["dt"], "t_c_s": p0["t_c"], "settle_steps": settle_steps, "timed_steps": steps,
+        "parameters": p0.values,
     }
     root = work / engine
     restart = None
-    if plan["settle_steps"] > 0:
+    if settle_steps > 0:
         settle_dir = root / "settle"
-        p_settle = params_mod.resolve(EXPERIMENT, {**base, "t_end": 0.5 * dt}, engine=engine)
+        p_settle = params_mod.resolve(EXPERIMENT, {**base, "t_end": 0.5 * p0["dt"]}, engine=engine)
         templater.write_run_dir(p_settle, engine, settle_dir)
         np_settle = max(ranks)
-        log(f"  {engine}: settling {natoms} grains for {plan['settle_steps']} steps "
-            f"on {np_settle} rank(s) ...")
+        log(f"  {engine}: settling {natoms} grains for {settle_steps} steps on {np_settle} rank(s) ...")
         rec = runner.run(settle_dir, np=np_settle, progress=False)
         info = parse_log(settle_dir / rec["log"])
         check_atoms(info, natoms, f"{engine} settling run")
@@ -194,70 +297,99 @@ def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
             raise RuntimeError(f"{settle_dir}: the settling run wrote no restart file")
         restart = restarts[-1]
         dump = settle_dir / templater.load_run(settle_dir)["run"]["dump_file"]
-        state = settled_state(dump, p_timed["d"], plan["box"])
+        state = settled_state(dump, p0["d"], plan0["box"])
         result["engine_version"] = rec["engine_version"]
-        result["settle"] = {
-            "np": np_settle, "wall_time_s": rec["wall_time_s"],
-            "loop_time_s": info["loops"][0]["loop_time_s"],
-            "steps": info["loops"][0]["steps"],
-            "state": state,
-        }
+        result["settle"] = {"np": np_settle, "wall_time_s": rec["wall_time_s"],
+                            "loop_time_s": info["loops"][0]["loop_time_s"],
+                            "steps": info["loops"][0]["steps"], "state": state}
         log(f"  {engine}: settled in {rec['wall_time_s']:.1f} s: "
             f"{state['contacts_per_grain']:.2f} contacts/grain, bulk packing fraction "
             f"{state['packing_fraction_bulk']:.3f}, mean vx {state['mean_vx_m_s']:.3f} m/s")
-    per_np: dict[int, list[dict[str, Any]]] = {n: [] for n in ranks}
+    # (label, style, kind, params or reference deck)
+    cases: list[tuple[str, str, str, Any]] = []
+    for style, extra, ref in styles:
+        cases.append((f"{style} generated", style, "generated",
+                      _timed_params(base, engine, steps, settle_steps, None, extra)))
+        cases.append((f"{style} reference", style, "reference", REFERENCE_DIR / ref))
+    style0, extra0, _ = styles[0]
+    p_thesis = _timed_params(base, engine, steps, settle_steps, DT_THESIS, extra0)
+    cases.append((f"{style0} generated dt={DT_THESIS}", style0, "generated", p_thesis))
+    if restart is None:  # no settling (--settle 0): the reference decks need a restart
+        cases = [c for c in cases if c[2] == "generated"]
+    runs: dict[str, dict[int, list[dict[str, Any]]]] = {c[0]: {n: [] for n in ranks} for c in cases}
     for rep in range(repeat):
         for n in ranks:
-            run_dir = root / f"np{n}-{rep}"
-            templater.write_run_dir(p_timed, engine, run_dir)
-            if restart is not None:
-                (run_dir / templater.RESTART_DIR).mkdir()
-                shutil.copy2(restart, run_dir / templater.RESTART_DIR / restart.name)
-            with OtherLoad() as other:
-                rec = runner.run(run_dir, np=n, resume=restart is not None, progress=False)
-            info = parse_log(run_dir / rec["log"])
-            where = f"{engine} np={n} run {rep + 1}"
-            check_atoms(info, natoms, where)
-            if info["procs"] != n or info["steps"] != steps:
-                raise RuntimeError(f"{where}: log says {info['procs']} procs, "
-                                   f"{info['steps']} steps; expected {n}, {steps}")
-            pst = info["atoms"] * info["steps"] / info["loop_time_s"]
-            result.setdefault("engine_version", rec["engine_version"])
-            per_np[n].append({
-                "particle_steps_per_s": pst,
-                "loop_time_s": info["loop_time_s"],
-                "wall_time_s": rec["wall_time_s"],
-                "atoms": info["atoms"],
-                "steps": info["steps"],
-                "breakdown": info["breakdown"],
-                "other_process_cores": other.cores,
-                "warnings": [w for w in rec["warnings"] if "different # of processors" not in w],
-            })
-            log(f"  {engine}: np={n} run {rep + 1}/{repeat}: {pst:.3g} particle-steps/s "
-                f"(loop {info['loop_time_s']:.2f} s, wall {rec['wall_time_s']:.2f} s, "
-                f"other processes {other.cores} cores)")
-    result["ranks"] = {}
-    for n, runs in per_np.items():
-        vals = [r["particle_steps_per_s"] for r in runs]
-        pair = [r["breakdown"].get("Pair", {}).get("percent") for r in runs]
-        pair = [x for x in pair if x is not None]
-        others = [r["other_process_cores"] for r in runs if r["other_process_cores"] is not None]
-        result["ranks"][str(n)] = {
-            "np": n,
-            "best_particle_steps_per_s": max(vals),
-            "median_particle_steps_per_s": statistics.median(vals),
-            "per_core_particle_steps_per_s": max(vals) / n,
-            "disturbed_runs": sum(1 for x in others if x > BUSY_WARN),
-            "other_process_cores_max": max(others) if others else None,
-            "pair_percent_median": statistics.median(pair) if pair else None,
-            "runs": runs,
-        }
-    r = result["ranks"]
-    if "1" in r and "2" in r:
-        result["speedup_2_vs_1"] = (
-            r["2"]["best_particle_steps_per_s"] / r["1"]["best_particle_steps_per_s"]
-        )
+            for label, style, kind, what in cases:
+                tag = re.sub(r"[^A-Za-z0-9]+", "-", label)
+                run_dir = root / f"{tag}-np{n}-{rep}"
+                where = f"{engine} {label} np={n} run {rep + 1}"
+                if kind == "generated":
+                    templater.write_run_dir(what, engine, run_dir)
+                    if restart is not None:
+                        (run_dir / templater.RESTART_DIR).mkdir()
+                        shutil.copy2(restart, run_dir / templater.RESTART_DIR / restart.name)
+                    r = _timed_run(engine, run_dir, n, restart, steps, natoms, where)
+                else:
+                    run_dir.mkdir(parents=True)
+                    r = _timed_run(engine, run_dir, n, restart, steps, natoms, where, reference=what)
+                result.setdefault("engine_version", r["engine_version"])
+                runs[label][n].append(r)
+                log(f"  {where}: {r['particle_steps_per_s']:.3g} particle-steps/s (loop "
+                    f"{r['loop_time_s']:.2f} s; other processes {r['other_process_cores']} cores)")
+    result["cases"] = {}
+    for label, style, kind, what in cases:
+        entry = {"style": style, "kind": kind,
+                 "ranks": {str(n): _summary(rs, n) for n, rs in runs[label].items()}}
+        if kind == "generated":
+            entry["dt_s"] = what["dt"]
+            entry["deck_pair_style"] = what.derived.get("lammps_pair_style") if engine == "lammps" else style
+        else:
+            entry["deck"] = str(Path(what).relative_to(ROOT))
+        result["cases"][label] = entry
+    result["comparisons"] = _comparisons(result, engine, ranks)
     return result
+
+
+def _comparisons(result: dict[str, Any], engine: str, ranks: list[int]) -> dict[str, Any]:
+    """generated / reference per style and rank count, 2-vs-1 speedups, dt figures."""
+    cases, out = result["cases"], {"styles": {}, "dt": []}
+    best = lambda label, n: cases[label]["ranks"][str(n)]["best_particle_steps_per_s"]  # noqa: E731
+    for style, _, _ in STYLES[engine]:
+        gen, ref = f"{style} generated", f"{style} reference"
+        row: dict[str, Any] = {}
+        for n in ranks:
+            if ref in cases:
+                row[f"ratio_np{n}"] = best(gen, n) / best(ref, n)
+                c_gen = cases[gen]["ranks"][str(n)]["median_particle_steps_per_cpu_s"]
+                c_ref = cases[ref]["ranks"][str(n)]["median_particle_steps_per_cpu_s"]
+                if n == 1 and c_gen and c_ref:
+                    row["ratio_cpu_np1"] = c_gen / c_ref
+                    row["ke_last_generated_over_reference"] = _ke_ratio(cases[gen], cases[ref])
+        if 1 in ranks and 2 in ranks:
+            row["speedup_2_vs_1"] = best(gen, 2) / best(gen, 1)
+            if ref in cases:
+                row["speedup_2_vs_1_reference"] = best(ref, 2) / best(ref, 1)
+        out["styles"][style] = row
+    style0 = STYLES[engine][0][0]
+    natoms = result["natoms"]
+    for label, dt_name in ((f"{style0} generated", DT_DEFAULT),
+                           (f"{style0} generated dt={DT_THESIS}", DT_THESIS)):
+        c = cases[label]
+        for n in ranks:
+            pst = c["ranks"][str(n)]["best_particle_steps_per_s"]
+            out["dt"].append({
+                "style": style0, "dt": dt_name, "dt_s": c["dt_s"], "np": n,
+                "steps_per_simulated_s": 1.0 / c["dt_s"], "particle_steps_per_s": pst,
+                "simulated_s_per_wall_hour": 3600.0 * pst * c["dt_s"] / natoms,
+            })
+    return out
+
+
+def _ke_ratio(gen: dict[str, Any], ref: dict[str, Any]) -> float | None:
+    """Final kinetic energy, generated / reference (1-rank runs): same physics, same KE."""
+    a = [r["ke_last"] for r in gen["ranks"]["1"]["runs"] if r.get("ke_last")]
+    b = [r["ke_last"] for r in ref["ranks"]["1"]["runs"] if r.get("ke_last")]
+    return a[0] / b[0] if a and b else None
 
 
 # --------------------------------------------------------------------------------------
@@ -283,38 +415,65 @@ def fmt_rate(x: float) -> str:
     return f"{x:.3g}"
 
 
+def print_engine_tables(eng: dict[str, Any]) -> None:
+    """The engine table: generated vs reference, 2 vs 1 rank, simulated time per wall hour."""
+    any_ = next((e for e in eng.values() if "cases" in e), None)
+    if any_ is None:
+        for name, e in eng.items():
+            print(f"{name}: skipped: {e.get('skipped')}")
+        return
+    print()
+    print(f"Engine throughput: {EXPERIMENT}, {any_['natoms']} grains, {any_['timed_steps']} timed "
+          f"steps after {any_['settle_steps']} settling steps, dt = t_c/50 = {any_['dt_s']:.3g} s. "
+          "Particle-steps/s from the 'Loop time' line, best of the runs; ratio = generated / "
+          f"reference (goal >= {GOAL_RATIO}); 'cpu' = the same ratio per CPU-second of the engine "
+          f"(1 rank; robust to other load); speedup = 2 / 1 rank (goal >= {GOAL_SPEEDUP}); "
+          f"disturbed: runs during which other processes kept > {BUSY_WARN} core busy")
+    head = (f"{'engine':<9} {'style':<16} {'ranks':>5} {'generated':>10} {'reference':>10} "
+            f"{'ratio':>6} {'cpu':>6} {'speedup':>8} {'disturbed':>10}")
+    print(head)
+    print("-" * len(head))
+    for name, e in eng.items():
+        if "cases" not in e:
+            print(f"{name:<9} skipped: {e.get('skipped')}")
+            continue
+        for style, row in e["comparisons"]["styles"].items():
+            gen = e["cases"][f"{style} generated"]["ranks"]
+            ref = e["cases"].get(f"{style} reference", {}).get("ranks", {})
+            for n, g in gen.items():
+                r = ref.get(n)
+                ratio = row.get(f"ratio_np{n}")
+                cpu = row.get("ratio_cpu_np1") if n == "1" else None
+                sp = row.get("speedup_2_vs_1") if n == "2" else None
+                dist = sum(x["disturbed_runs"] for x in (g, r) if x)
+                total = sum(len(x["runs"]) for x in (g, r) if x)
+                print(f"{name:<9} {style:<16} {n:>5} {fmt_rate(g['best_particle_steps_per_s']):>10} "
+                      f"{fmt_rate(r['best_particle_steps_per_s']) if r else '':>10} "
+                      f"{f'{ratio:.3f}' if ratio else '':>6} {f'{cpu:.3f}' if cpu else '':>6} "
+                      f"{f'{sp:.2f}x' if sp else '':>8} {f'{dist}/{total}':>10}")
+    print()
+    print("Time step: simulated seconds per wall-clock hour = 3600 x particle-steps/s x dt / N")
+    head = (f"{'engine':<9} {'style':<16} {'dt':>7} {'dt (s)':>10} {'steps/sim s':>12} {'ranks':>5} "
+            f"{'part-steps/s':>12} {'sim s/hour':>11}")
+    print(head)
+    print("-" * len(head))
+    for name, e in eng.items():
+        for r in (e.get("comparisons") or {}).get("dt", []):
+            print(f"{name:<9} {r['style']:<16} {r['dt']:>7} {r['dt_s']:>10.3g} "
+                  f"{r['steps_per_simulated_s']:>12.4g} {r['np']:>5} "
+                  f"{fmt_rate(r['particle_steps_per_s']):>12} {r['simulated_s_per_wall_hour']:>11.3g}")
+    for name, e in eng.items():
+        st = e.get("settle", {}).get("state")
+        if st:
+            print(f"  {name} settled block: {st['contacts_per_grain']:.2f} contacts/grain, "
+                  f"bulk packing fraction {st['packing_fraction_bulk']:.3f}, "
+                  f"height {st['height_d']:.1f} d, mean vx {st['mean_vx_m_s']:.3f} m/s")
+
+
 def print_tables(res: dict[str, Any]) -> None:
     eng = res.get("engines") or {}
     if eng:
-        any_ = next(e for e in eng.values() if "ranks" in e)
-        print()
-        print(f"Engine throughput: {EXPERIMENT}, {any_['natoms']} grains, "
-              f"{any_['timed_steps']} timed steps after {any_['settle_steps']} settling steps, "
-              f"dt = {any_['dt_s']:.3g} s; particle-steps/s from the 'Loop time' line, "
-              f"best and median of {res['args']['repeat']} run(s); speedup from the best; "
-              f"disturbed: runs during which other processes kept > {BUSY_WARN} core busy")
-        head = f"{'engine':<9} {'ranks':>5} {'best':>10} {'median':>10} {'best/core':>10} " \
-               f"{'pair %':>7} {'speedup':>8} {'disturbed':>10}"
-        print(head)
-        print("-" * len(head))
-        for name, e in eng.items():
-            if "ranks" not in e:
-                print(f"{name:<9} skipped: {e.get('skipped')}")
-                continue
-            for n, r in e["ranks"].items():
-                sp = f"{e['speedup_2_vs_1']:.2f}x" if n == "2" and "speedup_2_vs_1" in e else ""
-                pair = f"{r['pair_percent_median']:.0f}" if r["pair_percent_median"] else ""
-                dist = f"{r['disturbed_runs']}/{len(r['runs'])}"
-                print(f"{name:<9} {n:>5} {fmt_rate(r['best_particle_steps_per_s']):>10} "
-                      f"{fmt_rate(r['median_particle_steps_per_s']):>10} "
-                      f"{fmt_rate(r['per_core_particle_steps_per_s']):>10} {pair:>7} {sp:>8} "
-                      f"{dist:>10}")
-        for name, e in eng.items():
-            st = e.get("settle", {}).get("state")
-            if st:
-                print(f"  {name} settled block: {st['contacts_per_grain']:.2f} contacts/grain, "
-                      f"bulk packing fraction {st['packing_fraction_bulk']:.3f}, "
-                      f"height {st['height_d']:.1f} d, mean vx {st['mean_vx_m_s']:.3f} m/s")
+        print_engine_tables(eng)
     dump = res.get("dump")
     if dump:
         import reader_bench  # on sys.path since dump_bench
@@ -417,7 +576,7 @@ def main(argv: list[str] | None = None) -> int:
     print_tables(res)
     busy = [b for b in (res["busy_cores_start"], res["busy_cores_end"]) if b is not None]
     busy += [run["other_process_cores"] or 0.0 for e in (res.get("engines") or {}).values()
-             for r in e.get("ranks", {}).values() for run in r["runs"]]
+             for c in e.get("cases", {}).values() for r in c["ranks"].values() for run in r["runs"]]
     busy += [x or 0.0 for r in (res.get("dump") or {}).get("readers", {}).values()
              for x in r.get("other_process_cores", [])]
     if busy and max(busy) > BUSY_WARN:
