@@ -89,7 +89,8 @@ import numpy as np
 
 __all__ = [
     "DumpError", "Frame", "iter_frames", "read_frames", "dump_info", "map_frames",
-    "dump_format", "frame_offsets", "truncate_frames", "TEXT_PARSERS",
+    "dump_format", "frame_offsets", "truncate_frames", "TEXT_PARSERS", "available_parsers",
+    "text_parser",
 ]
 
 _GZIP_MAGIC = b"\x1f\x8b"
@@ -101,8 +102,9 @@ _BOUNDARY_CHARS = "pfsm"
 _ORDER = ("UNITS", "TIME", "TIMESTEP", "NUMBER OF ATOMS", "BOX BOUNDS", "ATOMS")
 _FRAME_START = ("UNITS", "TIME", "TIMESTEP")
 
-#: Atom-block parsers in order of preference (the first one installed is used).
-TEXT_PARSERS = ("polars", "pyarrow", "numpy")
+#: Atom-block parsers in order of preference (the first one available is used): the
+#: compiled kernel of dump_kernel.py, polars, pyarrow, numpy.
+TEXT_PARSERS = ("c", "polars", "pyarrow", "numpy")
 _READ_ERRORS = (EOFError, OSError, zlib.error, UnicodeDecodeError)
 _CHUNK = 1 << 22  # bytes read at a time from a text dump
 
@@ -325,6 +327,15 @@ class _Source:
         return self.buf[start:end], n
 
 
+def _parse_c(block: bytes, natoms: int, names: list[str], trailing: bool):
+    from . import dump_kernel
+
+    table = dump_kernel.parse(block, natoms, len(names))  # whitespace runs: trailing is moot
+    if table is None:
+        return None
+    return {n: table[i] for i, n in enumerate(names)}  # rows of (ncol, natoms): contiguous
+
+
 def _parse_polars(block: bytes, natoms: int, names: list[str], trailing: bool):
     import polars as pl
 
@@ -384,7 +395,19 @@ def _parse_numpy(block: bytes, natoms: int, names: list[str], trailing: bool):
     return {n: np.ascontiguousarray(data[:, i]) for i, n in enumerate(names)}
 
 
-_PARSERS = {"polars": _parse_polars, "pyarrow": _parse_pyarrow, "numpy": _parse_numpy}
+_PARSERS = {"c": _parse_c, "polars": _parse_polars, "pyarrow": _parse_pyarrow,
+            "numpy": _parse_numpy}
+
+
+def available_parsers() -> list[str]:
+    """The atom-block parsers this installation can use, in order of preference."""
+    import importlib.util
+
+    from . import dump_kernel
+
+    return [p for p in TEXT_PARSERS if p == "numpy"
+            or (p == "c" and dump_kernel.kernel() is not None)
+            or (p != "c" and importlib.util.find_spec(p) is not None)]
 
 
 def text_parser() -> str:
@@ -395,12 +418,7 @@ def text_parser() -> str:
             raise ValueError(f"GRANFLOW_DUMP_PARSER = {forced!r}: must be one of "
                              f"{', '.join(TEXT_PARSERS)}")
         return forced
-    import importlib.util
-
-    for name in TEXT_PARSERS[:-1]:
-        if importlib.util.find_spec(name) is not None:
-            return name
-    return "numpy"
+    return available_parsers()[0]
 
 
 # --------------------------------------------------------------------------------------
@@ -919,6 +937,7 @@ def _map_range(path: str, fmt: str, start: FrameStart, index: int, count: int,
 
 def _worker_init() -> None:
     os.environ["POLARS_MAX_THREADS"] = "1"  # one parsing thread per process
+    os.environ["GRANFLOW_DUMP_THREADS"] = "1"
 
 
 def map_frames(func: Callable[[Frame], Any], path: str | os.PathLike[str], *,

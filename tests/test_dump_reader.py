@@ -8,6 +8,7 @@ import importlib.metadata
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -604,13 +605,11 @@ def test_real_liggghts(tmp_path):
 # 4. the fast text path: every atom-block parser reads and rejects exactly the same
 # --------------------------------------------------------------------------------------
 
-import importlib.util  # noqa: E402
 import struct  # noqa: E402
 
 from granflow.postproc import dump as dump_mod  # noqa: E402
 
-PARSERS = [p for p in dump_mod.TEXT_PARSERS
-           if p == "numpy" or importlib.util.find_spec(p) is not None]
+PARSERS = dump_mod.available_parsers()  # the compiled kernel, polars, pyarrow, numpy
 
 
 @pytest.fixture(params=PARSERS)
@@ -859,3 +858,36 @@ def test_real_liggghts_binary(tmp_path):
     check_falling(b)
     with pytest.raises(DumpError, match="12 values per atom but 3 column names"):
         read_frames(binp, columns=["id", "x", "y"])
+
+
+@pytest.mark.skipif("c" not in PARSERS, reason="no C compiler: the kernel is not built")
+def test_kernel_converts_like_float():
+    """The compiled kernel gives float()'s double for every spelling the engines print
+    (and more digits than the fast path takes), and refuses what float()/loadtxt refuse."""
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.standard_normal(5000) * 10.0 ** rng.integers(-300, 300, 5000),
+                        rng.random(5000), [0.0, -0.0, 5e-324, 1.7976931348623157e308]])
+    for fmt in ("%g", "%.15e", "%.17g", "%.6f", "%d"):
+        vals = x if fmt != "%d" else np.round(x[:5000] * 1e6 % 1e9)
+        text = "".join(f"{fmt % v} {fmt % -v}\n" for v in vals).encode()
+        got = dump_mod._parse_c(text, len(vals), ["a", "b"], False)
+        want = np.array([float(t) for t in text.split()]).reshape(-1, 2)
+        np.testing.assert_array_equal(got["a"], want[:, 0])
+        np.testing.assert_array_equal(np.signbit(got["b"]), np.signbit(want[:, 1]))
+    for tok in ("inf", "-Infinity", "NaN", "1e400", "1e-400", "9007199254740993", "1E+05"):
+        got = dump_mod._parse_c(f"1 {tok}\n".encode(), 1, ["a", "b"], False)["b"][0]
+        assert got == float(tok) or (np.isnan(got) and np.isnan(float(tok))), tok
+    for tok in (".", "-", "1e", "e5", "1.2.3", "0x1", "1,5", "1d5", "nan(1)", "--1", "1_0"):
+        assert dump_mod._parse_c(f"1 {tok}\n".encode(), 1, ["a", "b"], False) is None, tok
+
+
+def test_without_a_compiler_the_reader_falls_back(tmp_path):
+    code = ("from granflow.postproc import dump, dump_kernel; "
+            "print(dump_kernel.kernel() is None, dump.text_parser())")
+    env = {**os.environ, "CC": str(tmp_path / "no-such-cc"), "XDG_CACHE_HOME": str(tmp_path)}
+    env.pop("GRANFLOW_DUMP_PARSER", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    none, parser = out.stdout.split()
+    assert none == "True" and parser == dump_mod.available_parsers()[1]
