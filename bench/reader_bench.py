@@ -371,8 +371,10 @@ def bench(mb: float, natoms: int, repeat: int, work: Path, procs: int | None = N
     for name, row in rows.items():
         if not row["runs"]:
             continue
-        best = min(row["runs"], key=lambda r: r["seconds"])
+        ibest = min(range(len(row["runs"])), key=lambda i: row["runs"][i]["seconds"])
+        best = row["runs"][ibest]
         row.update(
+            best_other_cores=row["other_process_cores"][ibest],
             best_s=best["seconds"], median_s=statistics.median(r["seconds"] for r in row["runs"]),
             best_mb_s=row["mb"] / best["seconds"],
             frames_per_s=meta["frames"] / best["seconds"],
@@ -420,8 +422,7 @@ def print_table(res: dict[str, Any], busy_warn: float = 0.3) -> None:
         if ref and r["file"] != "text":  # other file sizes: compare frames/s
             vs = f"{r['frames_per_s'] / res['readers']['OVITO']['frames_per_s']:.2f}x*"
         same = "" if r["same_values"] is None else ("yes" if r["same_values"] else "NO")
-        busy = [c for c in r["other_process_cores"] if c is not None]
-        busy_s = f"{max(busy):.1f}" if busy else ""
+        busy_s = "" if r.get("best_other_cores") is None else f"{r['best_other_cores']:.1f}"
         rss = f"{r['peak_rss_mb']:.0f}" if r.get("peak_rss_mb") else ""
         print(f"{name:<26} {r['file']:<7} {r['best_mb_s']:>8.1f} {r['frames_per_s']:>9.2f} "
               f"{r['best_s']:>7.2f} {vs:>9} {rss:>12} {same:>7} {busy_s:>5}")
@@ -432,7 +433,7 @@ def print_table(res: dict[str, Any], busy_warn: float = 0.3) -> None:
     print(f"SSH profile binning of one {b['natoms']}-grain frame: {1e3 * b['best_s']:.1f} ms "
           f"(median {1e3 * b['median_s']:.1f}); reading one frame: {reads}")
     print("(* binary and gzip files differ in size from the text: compared in frames/s; "
-          "busy: most cores other processes kept busy during a run)")
+          "busy: cores other processes kept busy during the best run)")
 
 
 def markdown_table(res: dict[str, Any]) -> str:
@@ -447,13 +448,11 @@ def markdown_table(res: dict[str, Any]) -> str:
         vs = ""
         if "frames_per_s" in ovito:
             vs = f"{r['frames_per_s'] / ovito['frames_per_s']:.2f}×"
-        busy = [c for c in r["other_process_cores"] if c is not None]
+        busy = "" if r.get("best_other_cores") is None else f"{r['best_other_cores']:.1f}"
         rss = f"{r['peak_rss_mb']:.0f}" if r.get("peak_rss_mb") else ""
         label = name.replace("N procs", f"{res['procs']} procs")
         out.append(f"| {label} | {r['file']} | {r['best_mb_s']:.0f} | {r['frames_per_s']:.1f} | "
-                   f"{vs} | {rss} | {max(busy):.1f} |" if busy else
-                   f"| {label} | {r['file']} | {r['best_mb_s']:.0f} | {r['frames_per_s']:.1f} | "
-                   f"{vs} | {rss} | |")
+                   f"{vs} | {rss} | {busy} |")
     return "\n".join(out)
 
 

@@ -223,7 +223,7 @@ class _Source:
 
     def __init__(self, fh: IO[bytes], offset: int = 0) -> None:
         self.fh = fh
-        self.buf = b""
+        self.buf = bytearray()
         self.pos = 0
         self.base = offset  # file offset of buf[0]
         self.eof = False
@@ -238,23 +238,29 @@ class _Source:
         """Read at least ``want`` more bytes (fewer at end of file); False at EOF."""
         if self.eof:
             return False
-        data = self.fh.read(max(want, _CHUNK))
-        if not data:
+        kept = len(self.buf) - self.pos
+        new = bytearray(kept + max(want, _CHUNK))
+        new[:kept] = memoryview(self.buf)[self.pos:]
+        view, got = memoryview(new), kept
+        while got < len(new) and (n := self.fh.readinto(view[got:])):
+            got += n
+        view.release()
+        if got == kept:
             self.eof = True
             return False
+        del new[got:]
         self.base += self.pos
-        self.buf = self.buf[self.pos:] + data
-        self.pos = 0
+        self.buf, self.pos = new, 0
         return True
 
     def readline(self) -> bytes:
         """The next line with its newline; b"" at end of file."""
         while (end := self.buf.find(b"\n", self.pos)) < 0:
             if not self._fill():
-                line = self.buf[self.pos:]
+                line = bytes(self.buf[self.pos:])
                 self.pos = len(self.buf)
                 return line
-        line = self.buf[self.pos:end + 1]
+        line = bytes(self.buf[self.pos:end + 1])
         self.pos = end + 1
         return line
 
@@ -274,7 +280,7 @@ class _Source:
             ahead = max(ahead, kept - 5)
         return nxt + 1
 
-    def peek_block(self, n: int, ncol: int) -> bytes:
+    def peek_block(self, n: int, ncol: int) -> tuple[int, int]:
         """The bytes from here to the next ``ITEM:`` line: ``n`` atom lines in a sound
         frame (not checked here: the caller's parser must find ``n`` rows of numbers).
 
@@ -284,17 +290,17 @@ class _Source:
         fails and the caller reads the block again line by line.
         """
         end = self._find_next_item(self._skip(n, ncol))
-        return self.buf[self.pos:end]
+        return self.pos, end
 
     def _skip(self, n: int, ncol: int) -> int:
         self.want = n * self.line_bytes + 4096
         lower = n * 2 * ncol  # every line holds ncol values of >= 1 byte and ncol separators
         return max(lower, 3 * n * self.line_bytes // 4) if self.learned else lower
 
-    def advance(self, block: bytes, n: int) -> None:
-        """Accept a block from :meth:`peek_block` as ``n`` lines."""
-        self.pos += len(block)
-        self.line_bytes = max(16, len(block) // max(n, 1) + 1)
+    def advance(self, end: int, n: int) -> None:
+        """Accept the block from :meth:`peek_block` (up to ``end``) as ``n`` lines."""
+        self.line_bytes = max(16, (end - self.pos) // max(n, 1) + 1)
+        self.pos = end
         self.learned = True
 
     def take_lines(self, n: int, ncol: int) -> tuple[bytes, int]:
@@ -316,7 +322,7 @@ class _Source:
                 have += self._newlines(kept)
             start = self.pos
             if have < n:  # end of file inside the block
-                rest = self.buf[start:]
+                rest = bytes(self.buf[start:])
                 self.pos = len(self.buf)
                 return rest, have + (1 if rest and not rest.endswith(b"\n") else 0)
             view = np.frombuffer(self.buf, np.uint8, offset=start)
@@ -324,13 +330,15 @@ class _Source:
         self.pos = end
         self.line_bytes = max(16, (end - start) // n + 1)
         self.learned = True
-        return self.buf[start:end], n
+        return bytes(self.buf[start:end]), n
 
 
-def _parse_c(block: bytes, natoms: int, names: list[str], trailing: bool):
+def _parse_c(block: bytes | bytearray, natoms: int, names: list[str], trailing: bool,
+             start: int = 0, end: int | None = None):
     from . import dump_kernel
 
-    table = dump_kernel.parse(block, natoms, len(names))  # whitespace runs: trailing is moot
+    # whitespace runs: the trailing space is moot
+    table = dump_kernel.parse(block, natoms, len(names), start, end)
     if table is None:
         return None
     return {n: table[i] for i, n in enumerate(names)}  # rows of (ncol, natoms): contiguous
@@ -586,15 +594,20 @@ class _Parser:
             # parser's row count (every line a row, blank lines included) checks the
             # line count. Anything else is read again below, line by line.
             try:
-                block = self.src.peek_block(natoms, len(names))
+                start, end = self.src.peek_block(natoms, len(names))
             except _READ_ERRORS as exc:
                 raise self.error(f"cannot read the atom lines: {exc}", first) from exc
-            if block.endswith(b"\n"):
-                eol = block.find(b"\n")
-                trailing = block[eol - 1:eol] == b" "  # LIGGGHTS: a space after every value
-                columns = self.parse(block, natoms, names, trailing)
+            buf = self.src.buf
+            if end > start and buf[end - 1] == 10:  # the block ends with a newline
+                if self.parse is _parse_c:  # parsed in place
+                    columns = _parse_c(buf, natoms, names, False, start, end)
+                else:
+                    block = bytes(buf[start:end])
+                    eol = block.find(b"\n")
+                    trailing = block[eol - 1:eol] == b" "  # LIGGGHTS: a space after each value
+                    columns = self.parse(block, natoms, names, trailing)
                 if columns is not None:
-                    self.src.advance(block, natoms)
+                    self.src.advance(end, natoms)
                     self.lineno += natoms
                     return columns
         try:

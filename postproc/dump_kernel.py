@@ -119,6 +119,14 @@ static inline const char *parse_number(const char *p, const char *end, double *o
     return ok ? p : NULL;
 }
 
+/* Number of newlines in buf[0:len). */
+int64_t count_lines(const char *buf, int64_t len) {
+    int64_t n = 0;
+    const char *p = buf, *end = buf + len;
+    while (p < end && (p = memchr(p, '\n', (size_t)(end - p)))) { n++; p++; }
+    return n;
+}
+
 /* Parse nrows lines of ncol values from buf[0:len) into out[col * stride + row0 + i].
    Returns nrows on success, else -(i + 1) for the first bad line i (wrong value count,
    a value that is not a number, or a missing newline). */
@@ -172,8 +180,10 @@ def _build() -> ctypes.CDLL | None:
         return None
     fn = cdll.parse_block
     fn.restype = ctypes.c_int64
-    fn.argtypes = [ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_int32,
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_int32,
                    ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
+    cdll.count_lines.restype = ctypes.c_int64
+    cdll.count_lines.argtypes = [ctypes.c_void_p, ctypes.c_int64]
     return cdll
 
 
@@ -195,42 +205,58 @@ def threads() -> int:
         return 1
 
 
-def parse(block: bytes, natoms: int, ncol: int) -> np.ndarray | None:
-    """``(ncol, natoms)`` float64 values of ``natoms`` lines of ``ncol`` values, or None
-    when the block is not exactly that (the caller then finds the bad line)."""
+def _address(buf: bytes | bytearray) -> tuple[int, object]:
+    """The address of ``buf``'s bytes and the object keeping the export alive."""
+    if isinstance(buf, bytearray):
+        keep = (ctypes.c_char * len(buf)).from_buffer(buf)
+        return ctypes.addressof(keep), keep
+    return ctypes.cast(ctypes.c_char_p(buf), ctypes.c_void_p).value, buf
+
+
+def _pool() -> ThreadPoolExecutor:
     global _POOL
+    if _POOL is None:
+        with _LOCK:
+            if _POOL is None:
+                _POOL = ThreadPoolExecutor(threads(), thread_name_prefix="dump-parse")
+    return _POOL
+
+
+def parse(buf: bytes | bytearray, natoms: int, ncol: int, start: int = 0,
+          end: int | None = None) -> np.ndarray | None:
+    """``(ncol, natoms)`` float64 values of the ``natoms`` lines of ``ncol`` values in
+    ``buf[start:end]`` (read in place), or None when they are not exactly that (the
+    caller then finds the bad line)."""
     lib = kernel()
-    if lib is None or natoms == 0:
+    end = len(buf) if end is None else end
+    if lib is None or natoms == 0 or end <= start:
         return None
     out = np.empty((ncol, natoms), dtype=np.float64)
-    nthr = min(threads(), max(1, len(block) // (1 << 20)))  # >= 1 MB per thread
-    cuts = [0]
+    nthr = min(threads(), max(1, (end - start) // (1 << 20)))  # >= 1 MB per thread
+    cuts = [start]
     for k in range(1, nthr):  # split at the newline after each k/nthr of the bytes
-        at = block.find(b"\n", len(block) * k // nthr)
-        if at < 0 or at + 1 <= cuts[-1]:
+        at = buf.find(b"\n", start + (end - start) * k // nthr, end)
+        if at < 0 or at + 1 <= cuts[-1] or at + 1 >= end:
             break
         cuts.append(at + 1)
-    cuts.append(len(block))
-    view = np.frombuffer(block, np.uint8)
-    rows = [int(np.count_nonzero(view[a:b] == 10)) for a, b in zip(cuts, cuts[1:])]
-    if sum(rows) != natoms:
-        return None
-    starts = np.concatenate([[0], np.cumsum(rows)[:-1]]).tolist()
-    base = ctypes.cast(ctypes.c_char_p(block), ctypes.c_void_p).value
+    cuts.append(end)
+    base, keep = _address(buf)
+    spans = list(zip(cuts, cuts[1:]))
     ptr = out.ctypes.data
+    try:
+        if len(spans) == 1:
+            rows = [natoms]
+        else:
+            rows = list(_pool().map(lambda ab: lib.count_lines(base + ab[0], ab[1] - ab[0]), spans))
+            if sum(rows) != natoms:
+                return None
+        firsts = np.concatenate([[0], np.cumsum(rows)[:-1]]).tolist()
 
-    def one(j: int) -> bool:
-        a, b = cuts[j], cuts[j + 1]
-        got = lib.parse_block(ctypes.c_char_p(base + a), b - a, rows[j], ncol, ptr,
-                              starts[j], natoms)
-        return got == rows[j]
+        def one(j: int) -> bool:
+            a, b = spans[j]
+            return lib.parse_block(base + a, b - a, rows[j], ncol, ptr, firsts[j], natoms) == rows[j]
 
-    if len(rows) == 1:
-        ok = [one(0)]
-    else:
-        if _POOL is None:
-            with _LOCK:
-                if _POOL is None:
-                    _POOL = ThreadPoolExecutor(threads(), thread_name_prefix="dump-parse")
-        ok = list(_POOL.map(one, range(len(rows))))
+        ok = [one(0)] if len(spans) == 1 else list(_pool().map(one, range(len(spans))))
+    finally:
+        del keep  # release the bytearray's export
     return out if all(ok) else None
