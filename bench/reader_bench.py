@@ -184,7 +184,7 @@ def _child(name: str, path: str, procs: int) -> dict[str, Any]:
                     convert_options=pcsv.ConvertOptions(column_types={k: pa.float64() for k in keys}))
     elif name == "OVITO":
         from ovito.io import import_file
-    if name.startswith("granflow") and dump.text_parser() != "numpy":
+    if name.startswith("granflow") and dump.text_parser() in ("polars", "pyarrow"):
         __import__(dump.text_parser())  # imported before the clock starts, as for the others
     rss0 = _rss_mb()
     t0 = time.perf_counter()
