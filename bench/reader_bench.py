@@ -462,7 +462,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--atoms", type=int, default=60000)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--procs", type=int, default=None, help="N of the map_frames rows (default: CPUs)")
-    ap.add_argument("--readers", help="comma-separated subset of: " + ", ".join(READERS))
+    ap.add_argument("--readers", help="semicolon-separated subset of: " + "; ".join(READERS))
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
     ap.add_argument("--tmpdir", type=Path)
     ap.add_argument("--markdown", type=Path, metavar="JSON",
@@ -475,7 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.markdown:
         print(markdown_table(json.loads(args.markdown.read_text())))
         return 0
-    readers = [r.strip() for r in args.readers.split(",")] if args.readers else None
+    readers = [r.strip() for r in args.readers.split(";")] if args.readers else None
     for r in readers or []:
         if r not in READERS:
             ap.error(f"unknown reader {r!r}")
