@@ -6,7 +6,7 @@ ENGINE ?= lammps
 NP     ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help setup engines demo validate validate-both test bench ssh reproduce-ssh clean
+.PHONY: help setup engines demo validate validate-both test bench ssh open reproduce-ssh reproduce-open clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -44,6 +44,16 @@ ssh: setup  ## a small periodic SSH cell on ENGINE (1200 grains, 2.5 s), analyse
 	  --set kn=4000 --set e_n=0.4 --set N=1200 --set t_end=2.5
 	$(BIN)/granflow run runs/ssh-demo --np 2
 	$(BIN)/granflow analyze runs/ssh-demo --steady-tol 0.15
+
+open: setup  ## a small open inclined channel on ENGINE (inflow, heap growth, outflow; ~2 min), analysed: runs/open-demo
+	$(BIN)/granflow new ssh-open -o runs/open-demo --engine $(ENGINE) --force \
+	  --set W=4d --set L=24d --set H=30d --set jet_height=22d --set jet_length=6d \
+	  --set Q=4000 --set t_end=2 --set dump_dt=0.05 --set steady_tol=0.1
+	$(BIN)/granflow run runs/open-demo --np $(NP)
+	$(BIN)/granflow analyze runs/open-demo
+
+reproduce-open: setup  ## regenerate validation/ssh_open.md (open W = 5d run at Q = 9000/s + its periodic equivalent)
+	$(BIN)/python -m granflow.validation.reproduce_open --work runs/reproduce-open --np 2
 
 reproduce-ssh: setup engines  ## regenerate validation/ssh_periodic.md (thesis periodic runs + SSH sweep, ~30 min)
 	$(BIN)/python -m granflow.validation.reproduce_ssh --work runs/reproduce-ssh

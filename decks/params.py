@@ -27,6 +27,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from . import contact
+from .tuning import lammps_pair_style
 
 EXPERIMENTS_DIR = Path(__file__).parent / "experiments"
 #: Default time step as a fraction of the grain–grain collision time (issue 2).
@@ -85,8 +86,13 @@ SPECS: dict[str, Spec] = {
     "dump_every": Spec("int", "steps", "dump interval", 1.0),
     "thermo_every": Spec("int", "steps", "thermo (progress) interval", 1.0),
     "restart_every": Spec("int", "steps", "restart-file interval (0: none)", 0.0),
+    "dump_format": Spec("choice", "", "dump file format: binary (LAMMPS default: dump.atoms.bin, "
+                        "doubles, ~10x faster to read) or text (LIGGGHTS default: dump.atoms)",
+                        choices=("binary", "text")),
     "t_end": _pos("s", "simulated time"),
     "t_settle": _nonneg("s", "simulated time a start-up block is left to settle before the run"),
+    "pair_fast": Spec("bool", "", "LAMMPS: emit the faster gran/hooke where it is the same law "
+                      "(one grain mass, coulomb, decks/tuning.py); false: always granular"),
     # validation experiments
     "v0": _pos("m/s", "impact speed"),
     "N": Spec("int", "", "number of grains", 1.0),
@@ -113,12 +119,32 @@ SPECS: dict[str, Spec] = {
     "size_classes": Spec("int", "", "number of discrete grain sizes spanning d(1 ± p)", 1.0),
     "nu_c": Spec("float", "", "packing fraction defining the basal-layer top h_c (§7.2.3)",
                  0.0, True, 1.0, True),
+    # 2D long-runout avalanche (§7.4.3) and the open supported channel (§7.1)
+    "drop_height": _pos("m", "avalanche: height of the slope's top above the horizontal plane "
+                        "(the thesis's release height, 1800 d)", "length"),
+    "v_stop": _pos("m/s", "stop criterion: the run ends when the rms grain speed "
+                   "sqrt(2 E_c/(N m)) falls below this"),
+    "stop_check_dt": _pos("s", "simulated time between two checks of the stop criterion"),
+    "front_frac": Spec("float", "", "analysis: the jam front is where the x-binned mean V_x "
+                       "first drops below this fraction of V0", 0.0, True, 1.0, True),
+    # open inclined channel (§5.2.1, §5.3)
+    "theta": Spec("angle", "deg", "channel inclination θ (gravity tilted by θ)", 0.0, False, 90.0, True),
+    "Q": _pos("1/s", "inflow rate, grains per second (one grain every insert_every steps)"),
+    "v_jet": _pos("m/s", "jet speed, normal to the base (downwards)"),
+    "jet_length": _pos("m", "jet length along the flow, from x = d", "length"),
+    "jet_height": _pos("m", "height of the jet's insertion slab above the base", "length"),
+    "H": _pos("m", "side-wall and back-wall height", "length"),
+    "t_inflow": _pos("s", "the inflow stops at this time (relaxation: the heap erodes); "
+                     "default: never"),
+    "q_tolerance": Spec("float", "", "largest shortfall of the achieved inflow rate, as a "
+                        "fraction of Q, before the run is failed", 0.0, True, 1.0, True),
 }
 
 #: Pairs of which a parameter set gives exactly one.
 EXCLUSIVE = (("m", "density"), ("gamma_n", "e_n"))
 #: Run-control keys every experiment accepts.
-RUN_CONTROL = ("dump_every", "thermo_every", "restart_every", "t_end")
+RUN_CONTROL = ("dump_every", "thermo_every", "restart_every", "t_end", "pair_fast",
+               "dump_format")
 #: Lengths that must hold at least one grain diameter.
 AT_LEAST_ONE_GRAIN = ("W", "L")
 
@@ -136,16 +162,19 @@ class Experiment:
     defaults: dict[str, Any]
     limits: dict[str, dict[str, float]]
     path: Path
+    #: Keys accepted without a default (``optional = [...]`` in [experiment]): unset means
+    #: the feature is off (e.g. ``t_inflow``: the inflow never stops).
+    optional: tuple[str, ...] = ()
 
     @property
     def keys(self) -> list[str]:
         """The keys this experiment accepts: its defaults and their exclusive partners."""
-        keys = set(self.defaults) | set(RUN_CONTROL)
+        keys = set(self.defaults) | set(RUN_CONTROL) | set(self.optional)
         for a, b in EXCLUSIVE:
             if a in keys or b in keys:
                 keys |= {a, b}
         if "kn" in keys:
-            keys.add("kt")
+            keys |= {"kt", "dt"}  # dt defaults to t_c/50 (DEFAULT_DT_FRACTION)
         return sorted(keys)
 
 
@@ -184,6 +213,8 @@ DERIVED_UNITS = {
     "m": "kg", "m_eff": "kg", "m_eff_wall": "kg", "gamma_n": "kg/s", "gamma_c": "kg/s",
     "e_n": "", "e_n_wall": "", "t_c": "s", "t_c_wall": "s", "dt": "s", "dt_over_tc": "",
     "deformation_d": "d", "sound_speed": "m/s", "kt": "N/m", "tangential_stability": "",
+    "dt_requested": "s", "insert_every": "steps",
+    "lammps_pair_style": "",
 }
 
 
@@ -208,9 +239,9 @@ def load_experiment(name_or_path: str | Path) -> Experiment:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from None
     meta = data.get("experiment", {})
     defaults = data.get("parameters", {})
-    for key in defaults:
+    for key in [*defaults, *meta.get("optional", ())]:
         if key not in SPECS:
-            raise ParameterError(f"{path.name}: unknown key '{key}' in [parameters]")
+            raise ParameterError(f"{path.name}: unknown key '{key}' in [parameters] or optional")
     return Experiment(
         name=path.stem,
         description=meta.get("description", ""),
@@ -221,6 +252,7 @@ def load_experiment(name_or_path: str | Path) -> Experiment:
         defaults=dict(defaults),
         limits=dict(data.get("limits", {})),
         path=path,
+        optional=tuple(meta.get("optional", ())),
     )
 
 
@@ -344,6 +376,10 @@ def resolve(
             raise ParameterError(
                 f"{key} = {given[key]} = {values[key] / d:.3g}d is below one grain diameter"
             )
+    if values.get("dump_format") == "binary" and engine == "liggghts":
+        raise ParameterError(
+            "dump_format = 'binary': LIGGGHTS 3.8 binary dumps carry no column names, so the "
+            "analyses cannot read them; use dump_format = 'text' with engine liggghts")
     derived = _derive(exp, values, merged.get("dt"), engine)
     return Params(exp, values, derived, given, overrides)
 
@@ -398,6 +434,12 @@ def _derive(exp: Experiment, v: dict[str, Any], dt_raw: Any, engine: str) -> dic
         raise ParameterError(
             f"dt = {dt:.3g} s exceeds t_c/{MAX_DT_FRACTION:g} = {t_c / MAX_DT_FRACTION:.3g} s"
         )
+    if "Q" in v:
+        # The inflow inserts one grain every M steps: dt is lowered (by < 1/M) so that the
+        # scheduled rate 1/(M dt) is exactly Q in both engines.
+        every = math.ceil(1.0 / (v["Q"] * dt) * (1 - 1e-12))
+        out.update(dt_requested=dt, insert_every=every)
+        dt = 1.0 / (v["Q"] * every)
     out.update(dt=dt, dt_over_tc=dt / t_c)
     # tangential model
     kt = v.get("kt")
@@ -414,6 +456,8 @@ def _derive(exp: Experiment, v: dict[str, Any], dt_raw: Any, engine: str) -> dic
             )
         if out["kt"] <= 0:
             raise ParameterError("kt = 0 N/m: tangential = 'spring' needs kt > 0")
+    # The style LAMMPS decks get (recorded in params.json; LIGGGHTS has one, hooke/stiffness).
+    out["lammps_pair_style"] = lammps_pair_style(v, gamma_n)
     if engine == "lammps" and gamma_t > 0 and gamma_n == 0:
         raise ParameterError(
             f"gamma_t = {_fmt(gamma_t)} kg/s with gamma_n = 0: LAMMPS sets tangential damping "

@@ -327,3 +327,349 @@ def supported_periodic(p: Params) -> dict[str, Any]:
 
 
 RECIPES["supported_periodic"] = supported_periodic
+
+
+#: Open channel (§5.2.1): thickness of the jet's insertion slab, in grain diameters.
+JET_THICKNESS_D = 2.0
+#: Largest packing fraction of grains in the jet, Q V_grain / (v_jet · jet area): above it
+#: the engines cannot place grains without overlaps and silently insert fewer.
+JET_MAX_PACKING = 0.3
+#: Empty height kept above the walls and the jet, in grain diameters.
+OPEN_HEADROOM_D = 5.0
+#: Grains whose centre passes the outlet x = L are removed: LAMMPS every OUTLET_EVERY steps
+#: (fix evaporate), LIGGGHTS as they cross the outlet face (fix massflow/mesh).
+OUTLET_EVERY = 10
+
+
+def ssh_open(p: Params) -> dict[str, Any]:
+    """The open inclined channel of §5.2.1 in the channel's own axes.
+
+    x along the flow from the back wall (x = 0) to the open outlet (x = L), y normal to the
+    base (rough base: fixed grains of diameter d centred on y = 0 every ≈ 1.25 d, a floor at
+    y = −d/2 behind them; smooth: a frictional floor at y = 0), z across between the side
+    walls at z = 0 and z = W; gravity g (sin θ, −cos θ, 0) tilts the channel by θ.
+
+    Inflow (§1.1.1 case a, §5.2.1): one grain every ``insert_every`` = M steps (dt is lowered
+    so that 1/(M dt) = Q exactly, see params), placed at random without overlap in the jet
+    slab x ∈ [d, d + jet_length], z ∈ [d/2, W − d/2], y ∈ [jet_height, jet_height + 2 d],
+    moving at v_jet along −y (normal to the base). The rate is set by the jet, not by the
+    flow in the channel, as long as the jet is dilute: its packing fraction
+    ν_jet = Q V_grain / (v_jet · jet_length · (W − d)) must stay ≤ JET_MAX_PACKING.
+    Outflow: grains whose centre passes x = L are removed and counted (m_out(t)).
+    ``t_inflow`` stops the inflow (relaxation of the heap).
+    """
+    from granflow.wall_meshes.channel import rectangle
+
+    d, dt, L, W, m = p["d"], p["dt"], p["L"], p["W"], p["m"]
+    g, theta = p.values.get("g", 9.81), math.radians(p["theta"])
+    Q, v_jet, jet_length = p["Q"], p["v_jet"], p["jet_length"]
+    jet_y0 = p["jet_height"]
+    jet_y1 = jet_y0 + JET_THICKNESS_D * d
+    wall_h = p["H"]
+    if W < 2 * d:
+        raise ParameterError(f"W = {p.given['W']}: the jet needs W ≥ 2d (grains fully between the walls)")
+    if d + jet_length > L:
+        raise ParameterError(f"jet_length = {p.given['jet_length']}: the jet (from x = d) must end "
+                             f"inside the channel (L = {p.given['L']})")
+    nu_jet = Q * (math.pi / 6 * d**3) / (v_jet * jet_length * (W - d))
+    if nu_jet > JET_MAX_PACKING:
+        raise ParameterError(
+            f"Q = {p.given['Q']}: the jet would hold a packing fraction Q V_grain/(v_jet jet_length "
+            f"(W − d)) = {nu_jet:.3g} > {JET_MAX_PACKING}; the engines would insert fewer grains "
+            "than asked. Raise v_jet or jet_length, or lower Q")
+    rough = p.values.get("base", "rough") == "rough"
+    floor_y = -0.5 * d if rough else 0.0
+    top = max(wall_h, jet_y1) + OPEN_HEADROOM_D * d
+    base = []
+    if rough:
+        bx = max(1, round(L / (BASE_SPACING * d)))
+        bz = max(1, round(W / (BASE_SPACING * d)))
+        base = [((i + 0.5) * L / bx, 0.0, (k + 0.5) * W / bz) for i in range(bx) for k in range(bz)]
+    steps = _steps(p["t_end"], dt)
+    every = p["insert_every"]
+    t_inflow = p.values.get("t_inflow")
+    inflow_steps = steps if t_inflow is None else min(steps, _steps(t_inflow, dt))
+    n_insert = inflow_steps // every
+    wall_top = top - 0.5 * OPEN_HEADROOM_D * d  # walls reach above the jet, inside the box
+    h = wall_top - floor_y
+    meshes = {  # LIGGGHTS walls and outlet; LAMMPS uses the same planes as wall/gran fixes
+        "floor": rectangle((0.0, floor_y, 0.0), (0.0, 0.0, W), (L, 0.0, 0.0)),
+        "back": rectangle((0.0, floor_y, 0.0), (0.0, h, 0.0), (0.0, 0.0, W)),
+        "side_lo": rectangle((0.0, floor_y, 0.0), (L, 0.0, 0.0), (0.0, h, 0.0)),
+        "side_hi": rectangle((0.0, floor_y, W), (0.0, h, 0.0), (L, 0.0, 0.0)),
+        "outlet": rectangle((L, floor_y, 0.0), (0.0, 0.0, W), (0.0, h, 0.0), element_size=max(h, W)),
+    }
+    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / 50) / dt))
+    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / 1000) / dt))
+    return {
+        "materials": ("grain", "grain", "wall", "base"),  # flow, base grains, walls, floor
+        "wall": True,
+        "rough": rough,
+        "box": (-d, L + 2 * d, floor_y - d, top, 0.0, W),
+        "base_grains": base,
+        "floor_y": floor_y,
+        "jet": (d, d + jet_length, jet_y0, jet_y1, 0.5 * d, W - 0.5 * d),
+        "jet_packing": nu_jet,
+        "v_jet": v_jet,
+        "insert_every": every,
+        "n_insert": max(1, n_insert),
+        "inflow_steps": inflow_steps,
+        "outlet_x": L,
+        "outlet_every": OUTLET_EVERY,
+        "meshes": meshes,
+        "mesh_files": {name: f"{name}.stl" for name in meshes},
+        "molecule_file": "grain.mol",
+        "grain_density": m / (math.pi * d**3 / 6),
+        "gravity_tilted": (math.sin(theta), -math.cos(theta), 0.0),
+        "g": g,
+        "steps": steps,
+        "dump_every": p.values.get("dump_every", dump_every),
+        "series_every": series_every,
+        "series_file": SERIES_FILE,
+        "thermo_every": p.values.get("thermo_every", max(1, steps // 200)),
+        "rotation": p.values.get("rotation", True),
+    }
+
+
+RECIPES["ssh_open"] = ssh_open
+
+
+# --------------------------------------------------------------------------------------
+# 2D long-runout avalanche (thesis §7.4.3) and the open supported channel (§7.1)
+# --------------------------------------------------------------------------------------
+
+
+def _size_mix(p: Params, n: int, rng: Any) -> dict[str, Any]:
+    """The polydisperse mix of the 2D experiments (as :func:`supported_periodic`): ``n``
+    grains in ``size_classes`` equal groups spanning d (1 ± polydispersity), types
+    shuffled with ``rng``, one areal density σ with mean mass m; refuses a dt above t_c/10
+    of the SMALLEST pair or an overdamped smallest pair."""
+    import numpy as np
+
+    from . import contact
+
+    d, dt, m, kn, gamma_n = p["d"], p["dt"], p["m"], p["kn"], p.derived["gamma_n"]
+    diam = size_classes(d, p.values.get("polydispersity", 0.0), p.values.get("size_classes", 1))
+    k = len(diam)
+    counts = [n // k + (1 if i < n % k else 0) for i in range(k)]
+    types = rng.permutation(np.repeat(np.arange(1, k + 1), counts))
+    area = np.pi / 4 * np.array(diam) ** 2
+    sigma = n * m / float(np.dot(counts, area))
+    masses = sigma * area
+    m_eff_min = masses.min() / 2
+    if gamma_n >= 2 * math.sqrt(kn * m_eff_min):
+        raise ParameterError(
+            f"gamma_n = {gamma_n:.4g} kg/s overdamps the smallest pair (d = {min(diam):.4g} m): "
+            f"it must be < {2 * math.sqrt(kn * m_eff_min):.4g} kg/s")
+    t_c_min = contact.collision_time(kn, gamma_n, m_eff_min)
+    if dt > t_c_min / 10.0:
+        raise ParameterError(f"dt = {dt:.3g} s exceeds t_c/10 = {t_c_min / 10:.3g} s of the "
+                             f"smallest pair (d = {min(diam):.4g} m)")
+    return {
+        "diam": diam, "counts": counts, "types": types, "sigma": sigma, "masses": masses,
+        "t_c_min": t_c_min,
+        "classes": [{"type": i + 1, "d": diam[i], "m": float(masses[i]), "count": counts[i]}
+                    for i in range(k)],
+        "flow_types": list(range(1, k + 1)),
+    }
+
+
+def _nested_every(p: Params, dt: float, key: str, default_t: float, unit: int) -> int:
+    """Steps between two events of ``key`` (a time), rounded to a multiple of ``unit``."""
+    return max(1, round(p.values.get(key, default_t) / dt / unit)) * unit
+
+
+#: Avalanche start lattice: clearance between the lowest grains and the slope's grain
+#: line, in lattice spacings (beyond the base grains' radius).
+AVALANCHE_CLEARANCE = 1.0
+
+
+def avalanche(p: Params) -> dict[str, Any]:
+    """A 2D mass released on a rough slope that ends on a rough horizontal plane (§7.4.3).
+
+    x downstream, y up, 2D. The slope (inclination ``phi``) runs from (0, H) down to
+    (X_s, 0), X_s = H / tan φ, H = ``drop_height``; the plane from X_s to X_s + L. Both are
+    lines of fixed grains of diameter d, about 1.25 d apart (as close as tiles each
+    segment; the corner grain belongs to the plane); a flat floor at y = −d/2 backs the
+    plane and a flat frictional wall (μ) at x = 0 closes the slope's top.
+
+    N grains (the :func:`_size_mix` of the supported cell) start at rest on a square lattice
+    of spacing a = SUPPORTED_LATTICE × the largest diameter, ``nx = ceil(sqrt(N))`` columns
+    from the back wall downstream, each column stacked from just above the slope
+    (AVALANCHE_CLEARANCE × a beyond the base grains' radius, normal to the slope), filled
+    row by row; sites jittered by up to SUPPORTED_JITTER of the narrowest gap.
+
+    Stop criterion: every ``stop_check_dt`` (from t = stop_check_dt on) the deck computes
+    the rms speed v_rms = sqrt(2 E_c/(N m)) of the grains in the box and ends the run when
+    v_rms < ``v_stop``; ``t_end`` is the longest run. Dump frames and series samples fall
+    on every check (the stop step is always in the dump).
+    """
+    import numpy as np
+
+    d, dt, L = p["d"], p["dt"], p["L"]
+    H, phi = p["drop_height"], math.radians(p["phi"])
+    n = p["N"]
+    rng = np.random.default_rng(p.values.get("seed", 1))
+    mix = _size_mix(p, n, rng)
+    d_max = max(mix["diam"])
+    a = SUPPORTED_LATTICE * d_max
+    tan, cos = math.tan(phi), math.cos(phi)
+    x_s = H / tan
+    nx = math.ceil(math.sqrt(n))
+    ny = math.ceil(n / nx)
+    x_back = 0.0
+    width = nx * a
+    if width > 0.8 * x_s:
+        raise ParameterError(
+            f"N = {n}: the start block ({nx} columns, {width / d:.0f} d wide) does not fit on the "
+            f"slope ({x_s / d:.0f} d long horizontally); raise drop_height or lower N or phi")
+    jitter = SUPPORTED_JITTER * (a - d_max) / 2
+    site = np.arange(n)
+    col, row = site % nx, site // nx
+    xc = x_back + (col + 0.5) * a  # column centres: a/2 > d_max/2 + jitter off the wall
+    y0 = H - xc * tan + (0.5 * d + AVALANCHE_CLEARANCE * a) / cos
+    x = xc + rng.uniform(-jitter, jitter, n)
+    y = y0 + row * a + rng.uniform(-jitter, jitter, n)
+    # Base: the slope from (0, H) to the corner (exclusive), the plane from the corner on.
+    s_len = H / math.sin(phi)
+    ns = max(1, round(s_len / (BASE_SPACING * d)))
+    slope = [(x_s * i / ns, H * (1 - i / ns)) for i in range(ns)]
+    npl = max(1, round(L / (BASE_SPACING * d)))
+    plane = [(x_s + L * j / npl, 0.0) for j in range(npl + 1)]
+    top = float(y.max()) + a
+    series_every = max(1, round(p.values.get("series_dt", 0.005) / dt))
+    dump_every = _nested_every(p, dt, "dump_dt", 0.05, series_every)
+    check_every = _nested_every(p, dt, "stop_check_dt", 0.05, dump_every)
+    n_checks = max(1, math.ceil(p["t_end"] / dt / check_every))
+    steps = n_checks * check_every
+    k = len(mix["diam"])
+    base_type = k + 1
+    return {
+        # types 1..K grains, K+1 base grains, K+2 the floor and the back wall (LIGGGHTS walls)
+        "materials": ("grain",) * (k + 1) + ("base",),
+        "n_atom_types": k + 1,
+        "classes": mix["classes"],
+        "flow_types": mix["flow_types"],
+        "base_type_id": base_type,
+        "floor_type": k + 2,
+        "areal_density": mix["sigma"],
+        "grains": [(int(t), float(xi), float(yi)) for t, xi, yi in zip(mix["types"], x, y)],
+        "n_flow": n,
+        "lattice": (nx, ny),
+        "spacing": a,
+        "base": slope + plane,
+        "n_slope": len(slope),
+        "n_plane": len(plane),
+        "x_corner": x_s,
+        "x_end": x_s + L,
+        "base_d": d,
+        "base_m": p["m"],
+        "floor_y": -0.5 * d,
+        "back_x": x_back,
+        "end_x": x_s + L + 0.5 * d,  # a flat wall just beyond the plane's last base grain
+        "box": (x_back - 2 * d, x_s + L + 2 * d, -2 * d, top + 5 * d, -0.5 * d, 0.5 * d),
+        "skin": SUPPORTED_SKIN_D * d,
+        "t_c_min": mix["t_c_min"],
+        "v_stop": p["v_stop"],
+        "ke_stop": 0.5 * n * p["m"] * p["v_stop"] ** 2,
+        "check_every": check_every,
+        "n_checks": n_checks,
+        "steps": steps,
+        "dump_every": dump_every,
+        "series_every": series_every,
+        "series_file": SERIES_FILE,
+        "thermo_every": p.values.get("thermo_every", check_every),
+    }
+
+
+RECIPES["avalanche"] = avalanche
+
+
+#: Grains are removed (and counted) once their centre is this many d beyond the base's end.
+OPEN_EXIT_D = 4.0
+
+
+def supported_open(p: Params) -> dict[str, Any]:
+    """The open horizontal 2D channel of §7.1.1: a plug injected at V0 over a rough base.
+
+    x along the channel, y up, 2D. The base: fixed grains of diameter d about 1.25 d apart
+    on y = 0 from x = 0.625 d to L (as close to 5/4 d as tiles L), backed by a floor at
+    y = −d/2 (which also runs on beyond L: grains that leave the base fall onto it); a flat
+    frictional wall (μ) at x = 0 closes the inlet. Feeding: every ``insert_every`` steps
+    (the time a/V0 a column takes to clear its own width a) a column of
+    ``n_col = round(h0 a / d²)`` grains is created at x = a/2, rows a apart from just above
+    the base, jittered, all moving at V0 along x — the flux h0 V0 / d² grains/s of the
+    periodic cell's convention (N = h0 L / d², h0/d layers once compacted). The sizes of
+    each column are drawn from the :func:`_size_mix` proportions (``seed``). A column is
+    skipped (and counted) while a grain centre lies closer to the column's sites than the
+    largest diameter (x < a/2 + jitter + d_max): a jam that has climbed back to the inlet
+    plugs it (§7.1.1), and a column that has not yet cleared its width delays the next. Grains whose
+    centre passes L + OPEN_EXIT_D d are deleted and counted (``delete_atoms``).
+    """
+    import numpy as np
+
+    d, dt, L, h0, v0 = p["d"], p["dt"], p["L"], p["h0"], p["v0"]
+    rng = np.random.default_rng(p.values.get("seed", 1))
+    k = len(size_classes(d, p.values.get("polydispersity", 0.0), p.values.get("size_classes", 1)))
+    mix = _size_mix(p, k, rng)  # sizes, masses (equal proportions), the step checks
+    d_max = max(mix["diam"])
+    a = SUPPORTED_LATTICE * d_max
+    n_col = max(1, round(h0 * a / d**2))
+    # ceil: a column at V0 travels >= a before the next, more than the d_max + 2 jitter
+    # the inlet test asks, so a free-flowing inlet never skips
+    insert_every = max(1, math.ceil(a / (v0 * dt) * (1 - 1e-12)))
+    n_insert = max(1, math.ceil(p["t_end"] / dt / insert_every))
+    steps = n_insert * insert_every
+    # Equal proportions of the K sizes over the run: shuffle a long balanced sequence.
+    total = n_col * n_insert
+    seq = rng.permutation(np.resize(np.arange(1, k + 1), total))
+    jitter = SUPPORTED_JITTER * (a - d_max) / 2
+    y_first = 0.5 * d + 0.5 * a
+    columns = []
+    for i in range(n_insert):
+        xs = 0.5 * a + rng.uniform(-jitter, jitter, n_col)
+        ys = y_first + np.arange(n_col) * a + rng.uniform(-jitter, jitter, n_col)
+        columns.append([(int(t), float(x), float(y))
+                        for t, x, y in zip(seq[i * n_col:(i + 1) * n_col], xs, ys)])
+    nb = max(1, round(L / (BASE_SPACING * d)))
+    base_x = [(j + 0.5) * L / nb for j in range(nb)]
+    top = y_first + n_col * a
+    series_every = max(1, round(p.values.get("series_dt", 0.005) / dt))
+    dump_every = max(1, round(p.values.get("dump_dt", 0.02) / dt))
+    base_type = k + 1
+    areal = mix["sigma"]
+    return {
+        "materials": ("grain",) * (k + 1) + ("base",),
+        "n_atom_types": k + 1,
+        "classes": mix["classes"],
+        "flow_types": mix["flow_types"],
+        "base_type_id": base_type,
+        "floor_type": k + 2,
+        "areal_density": areal,
+        "columns": columns,
+        "n_col": n_col,
+        "n_insert": n_insert,
+        "insert_every": insert_every,
+        "inflow_rate": n_col / (insert_every * dt),
+        "spacing": a,
+        "base_x": base_x,
+        "base_d": d,
+        "base_m": p["m"],
+        "floor_y": -0.5 * d,
+        "back_x": 0.0,
+        # no centre closer to a new site than the largest diameter: x < a/2 + jitter + d_max
+        "inlet": (-d, 0.5 * a + jitter + d_max, -d, top + a),
+        "exit_x": L + OPEN_EXIT_D * d,
+        # fm: grains thrown high are never lost; x fixed: beyond exit_x they are deleted first
+        "box": (-2 * d, L + (OPEN_EXIT_D + 8) * d, -2 * d, top + 20 * d, -0.5 * d, 0.5 * d),
+        "skin": max(SUPPORTED_SKIN_D * d, 4.0 * v0 * dt),
+        "t_c_min": mix["t_c_min"],
+        "steps": steps,
+        "dump_every": p.values.get("dump_every", dump_every),
+        "series_every": series_every,
+        "series_file": SERIES_FILE,
+        "thermo_every": p.values.get("thermo_every", max(insert_every, steps // 100 // insert_every * insert_every)),
+    }
+
+
+RECIPES["supported_open"] = supported_open

@@ -6,8 +6,10 @@ control) are ``_*.j2`` includes. Numbers reach the templates in SI as the shorte
 text that reads back to the same double (filter ``num``), so both engines see
 bit-identical parameters.
 
-A run directory written by :func:`write_run_dir` holds exactly: ``params.json`` (the
-resolved parameters, derived quantities and run plan) and the deck ``in.<engine>``.
+A run directory written by :func:`write_run_dir` holds ``params.json`` (the resolved
+parameters, derived quantities and run plan) and the deck ``in.<engine>``, plus the input
+files an experiment's recipe asks for (:func:`input_files`: wall meshes as ASCII STL, a
+molecule file for LAMMPS insertion), each validated before anything is written.
 """
 
 from __future__ import annotations
@@ -29,6 +31,12 @@ from .recipes import RECIPES
 TEMPLATES_DIR = Path(__file__).parent / "templates"
 PARAMS_FILE = "params.json"
 DUMP_FILE = "dump.atoms"
+#: Dump file name per ``dump_format``: LAMMPS writes ``dump custom`` in binary when the
+#: name ends in ``.bin`` (postproc.dump reads both, by their first bytes).
+DUMP_FILES = {"text": DUMP_FILE, "binary": DUMP_FILE + ".bin"}
+#: Default ``dump_format`` per engine: binary where the binary dump names its columns
+#: (LAMMPS); LIGGGHTS 3.8's binary dump has no column names, so text there.
+DEFAULT_DUMP_FORMAT = {"lammps": "binary", "liggghts": "text"}
 RESTART_DIR = "restart"
 
 
@@ -57,15 +65,27 @@ def granflow_version() -> str:
         return "unknown"
 
 
-def run_plan(p: Params) -> dict[str, Any]:
-    """The recipe's context: geometry and run length for this experiment."""
+def dump_file_name(p: Params, engine: str | None = None) -> str:
+    """The dump file of a run: ``dump_format`` if given, else the engine's default."""
+    fmt = p.values.get("dump_format") or DEFAULT_DUMP_FORMAT.get(engine or "", "text")
+    return DUMP_FILES[fmt]
+
+
+def dump_path(run_dir: str | Path) -> Path:
+    """The dump file of a written run directory (its name is in ``params.json``)."""
+    return Path(run_dir) / load_run(run_dir)["run"]["dump_file"]
+
+
+def run_plan(p: Params, engine: str | None = None) -> dict[str, Any]:
+    """The recipe's context: geometry and run length for this experiment (the dump file
+    name depends on the engine: :func:`dump_file_name`)."""
     recipe = RECIPES.get(p.experiment.recipe)
     if recipe is None:
         raise ParameterError(f"experiment {p.experiment.name}: no recipe '{p.experiment.recipe}'")
     plan = recipe(p)
     plan.setdefault("thermo_every", p.values.get("thermo_every", max(1, plan["steps"] // 100)))
     plan.setdefault("restart_every", p.values.get("restart_every", 0))
-    plan.setdefault("dump_file", DUMP_FILE)
+    plan.setdefault("dump_file", dump_file_name(p, engine))
     return plan
 
 
@@ -86,7 +106,7 @@ def render(p: Params, engine: str, *, restart_file: str | None = None,
             f"experiment {p.experiment.name} has no {engine} deck (decks/templates/{name})"
         ) from None
     ctx: dict[str, Any] = {**p.values, **p.derived}
-    plan = run_plan(p)
+    plan = run_plan(p, engine)
     ctx.update(contact_context(p, engine, tuple(plan.get("materials", DEFAULT_MATERIALS))))
     ctx.update(plan)
     if restart_file and "series_file" in plan:
@@ -96,6 +116,7 @@ def render(p: Params, engine: str, *, restart_file: str | None = None,
         experiment=p.experiment.name,
         engine=engine,
         restart_file=restart_file,
+        restart_step=restart_step or 0,
         restart_dir=RESTART_DIR,
         dimension=p.experiment.dimension,
     )
@@ -104,7 +125,7 @@ def render(p: Params, engine: str, *, restart_file: str | None = None,
 
 def record(p: Params, engine: str) -> dict[str, Any]:
     """What ``params.json`` holds: parameters, derived values, the run plan, provenance."""
-    plan = {k: v for k, v in run_plan(p).items() if k in
+    plan = {k: v for k, v in run_plan(p, engine).items() if k in
             ("steps", "dump_every", "dump_file", "thermo_every", "restart_every")}
     return {
         **p.as_record(),
@@ -114,6 +135,36 @@ def record(p: Params, engine: str) -> dict[str, Any]:
         "run": plan,
         "granflow_version": granflow_version(),
     }
+
+
+def input_files(p: Params) -> dict[str, Any]:
+    """Files beside the deck that the recipe asks for (text, or a mesh), validated.
+
+    ``meshes`` (name -> :class:`granflow.wall_meshes.Mesh`) become ``<name>.stl``, each
+    checked (no degenerate or duplicate triangles, every node inside the box) with an error
+    naming the mesh and the rule; ``molecule_file`` is a one-grain LAMMPS molecule (the
+    template ``fix deposit`` inserts: diameter d, mass m).
+    """
+    plan = run_plan(p)
+    files: dict[str, Any] = {}
+    meshes = plan.get("meshes") or {}
+    if meshes:
+        from granflow.wall_meshes.mesh import MeshError
+        from granflow.wall_meshes.validate import validate_mesh
+
+        x0, x1, y0, y1, z0, z1 = plan["box"]
+        for name, mesh in meshes.items():
+            try:
+                validate_mesh(mesh, name=name, box=((x0, x1), (y0, y1), (z0, z1)))
+            except MeshError as exc:
+                raise ParameterError(f"experiment {p.experiment.name}: {exc}") from None
+            files[plan["mesh_files"][name]] = mesh
+    if "molecule_file" in plan:
+        files[plan["molecule_file"]] = (
+            f"# granflow: one grain for fix deposit (d = {_num(p['d'])} m, m = {_num(p['m'])} kg)\n"
+            "1 atoms\n\nCoords\n\n1 0 0 0\n\nTypes\n\n1 1\n\n"
+            f"Diameters\n\n1 {_num(p['d'])}\n\nMasses\n\n1 {_num(p['m'])}\n")
+    return files
 
 
 def write_run_dir(p: Params, engine: str, out: str | Path, *, force: bool = False) -> Path:
@@ -127,6 +178,7 @@ def write_run_dir(p: Params, engine: str, out: str | Path, *, force: bool = Fals
     files = {
         PARAMS_FILE: json.dumps(record(p, engine), indent=2, sort_keys=True) + "\n",
         deck_name(engine): render(p, engine),
+        **input_files(p),
     }
     if out.exists():
         if not out.is_dir():
@@ -136,8 +188,13 @@ def write_run_dir(p: Params, engine: str, out: str | Path, *, force: bool = Fals
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        for name, text in files.items():
-            (tmp / name).write_text(text)
+        for name, content in files.items():
+            if isinstance(content, str):
+                (tmp / name).write_text(content)
+            else:  # a wall mesh
+                from granflow.wall_meshes.mesh import write_stl
+
+                write_stl(content, tmp / name)
         if out.exists():
             old = out.with_name(f".{out.name}.old.{os.getpid()}")
             out.rename(old)

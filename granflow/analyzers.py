@@ -60,7 +60,7 @@ def ssh_periodic(run_dir: Path) -> dict[str, float]:
     v = r["parameters"]
     return {
         # named apart from the parameter keys (phi, mu_wall), which may be sweep axes
-        "tan_phi": float(np.tan(np.radians(v["phi"]))), "mu_G_P": v["mu_wall"],
+        "tan_phi": float(np.tan(np.radians(v["phi"]))), "mu_G_P": v["mu_wall"], "W_d": v["W"] / v["d"],
         "Q_particles_per_s": r["flow_rate"]["Q_particles_per_s"],
         "h_d": r["flowing_thickness"]["h_d"], "h_over_W": r["flowing_thickness"]["h_over_W"],
         "free_surface_d": r["free_surface_d"], "localisation_ratio": r["localisation_ratio"],
@@ -115,3 +115,53 @@ def runout_trends(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 ANALYZERS["avalanche"] = avalanche
 CAMPAIGN_FITS["avalanche"] = runout_trends
+
+
+def ssh_open(run_dir: Path) -> dict[str, float]:
+    """The open channel's numbers (postproc.ssh_open), analysing the run if needed."""
+    import json
+
+    from granflow.postproc import ssh_open as mod
+
+    path = Path(run_dir) / mod.ANALYSIS_DIR / "analysis.json"
+    if not path.is_file():
+        mod.write_analysis(mod.analyze_run(run_dir), run_dir)
+    r = json.loads(path.read_text())
+    v, p, fl = r["parameters"], r["phi"], r["flowing_layer"]
+    fit = r["heap"]["bcre_fit"] or {}
+    return {
+        "W_d": v["W"] / v["d"], "Q_achieved": r["inflow"]["Q_achieved"],
+        "phi1": p["phi1"], "phi2": p["phi2"], "phi3": p["phi3"], "phi_surface": p["from_surface"],
+        "tan_phi": float(np.tan(np.radians(p["phi1"]))), "mu_G_P": v["mu_wall"],
+        "h_d": fl["h_mean_d"], "h_over_W": fl["h_over_W"], "h_max_rel_dev": fl["h_max_rel_dev"],
+        "N_steady": r["N_steady"],
+        "A_inf_d2": fit.get("A_inf_m2", float("nan")) / v["d"] ** 2,
+        "tau_s": fit.get("tau_s", float("nan")), "tau_err_s": fit.get("tau_err_s", float("nan")),
+        "gamma_per_s": fit.get("gamma_per_s", float("nan")),
+        "gamma_err_per_s": fit.get("gamma_err_per_s", float("nan")),
+    }
+
+
+def open_channel_trends(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over open-channel runs: φ∞ vs Q for each W (Figs. 5.10, 5.19), the exchange rate γ
+    against h (§5.3.5: γ ∝ h, slope independent of W) and the SSH equation on (tan φ1, h/W)."""
+    from granflow.postproc import channel, fits
+
+    by_w: dict[float, list[tuple[float, float]]] = {}
+    for r in rows:
+        by_w.setdefault(round(float(r["W_d"]), 6), []).append((float(r["Q_achieved"]), float(r["phi1"])))
+    out: dict[str, Any] = {"phi_vs_Q": {f"W={w:g}d": sorted(pts) for w, pts in sorted(by_w.items())}}
+    grow = [r for r in rows if np.isfinite(float(r["gamma_per_s"]))]
+    if len(grow) >= 2:
+        g = channel.gamma_vs_h([float(r["gamma_per_s"]) for r in grow],
+                               [float(r["h_d"]) for r in grow])
+        out["gamma_vs_h"] = {"slope_per_s_per_d": g.slope, "slope_err": g.slope_err, "n": g.n}
+    if len(rows) >= 3:
+        f = fits.fit_ssh_equation([float(r["tan_phi"]) for r in rows], [float(r["h_over_W"]) for r in rows])
+        out["ssh_equation"] = {"mu_i": f.mu_i, "mu_i_err": f.mu_i_err, "mu_w": f.mu_w,
+                               "mu_w_err": f.mu_w_err, "r2": f.r2, "n": f.n}
+    return out
+
+
+ANALYZERS["ssh-open"] = ssh_open
+CAMPAIGN_FITS["ssh-open"] = open_channel_trends

@@ -32,11 +32,14 @@ def cmd_new(args: argparse.Namespace) -> int:
     p = params_mod.resolve(args.experiment, _overrides(args.set), engine=args.engine)
     out = templater.write_run_dir(p, args.engine, args.output, force=args.force)
     d = p.derived
-    print(f"wrote {out}/ ({templater.PARAMS_FILE}, {templater.deck_name(args.engine)})")
+    print(f"wrote {out}/ ({', '.join(sorted(f.name for f in out.iterdir()))})")
     if d:
         print(f"  t_c = {d['t_c']:.4g} s, e_n = {d['e_n']:.4f}, dt = {d['dt']:.4g} s "
               f"(t_c/{1 / d['dt_over_tc']:.0f}), c = {d['sound_speed']:.4g} m/s, "
               f"mg/kn = {d['deformation_d']:.2g} d")
+        if "insert_every" in d:
+            print(f"  inflow: one grain every {d['insert_every']} steps (dt lowered from "
+                  f"{d['dt_requested']:.4g} s so that the rate is exactly Q)")
         default_en = params_mod.resolve(args.experiment, engine=args.engine).derived.get("e_n")
         if default_en and abs(d["e_n"] - default_en) > 0.1 and "e_n" not in (_overrides(args.set)):
             print(f"  note: e_n = {d['e_n']:.3g}, not the experiment's {default_en:.3g}: gamma_n is "
@@ -116,6 +119,22 @@ def _window(text: str | None) -> tuple[float, float] | None:
 def cmd_analyze(args: argparse.Namespace) -> int:
     from granflow.postproc import ssh
 
+    if templater.load_run(args.run_dir)["experiment"] == "ssh-open":  # §5.2.1, §5.3
+        from granflow.postproc import ssh_open
+
+        a4 = ssh_open.analyze_run(args.run_dir, window=_window(args.window), steady_tol=args.steady_tol)
+        out = ssh_open.write_analysis(a4, args.run_dir, plots=not args.no_plots)
+        print(f"{args.run_dir}: {ssh_open.summary(a4)}\n  wrote {out}/")
+        return 0
+    if templater.load_run(args.run_dir)["experiment"] in ("avalanche", "supported-open"):
+        if templater.load_run(args.run_dir)["experiment"] == "avalanche":  # §7.4.3
+            from granflow.postproc import runout as mod
+        else:  # the open supported channel, §7.1
+            from granflow.postproc import jam_front as mod
+        a3 = mod.analyze_run(args.run_dir)
+        out = mod.write_analysis(a3, args.run_dir, plots=not args.no_plots)
+        print(f"{args.run_dir}: {mod.summary(a3)}\n  wrote {out}/")
+        return 0
     if templater.load_run(args.run_dir)["experiment"] == "supported-periodic":
         from granflow.postproc import supported  # 2D supported flows (thesis ch. 7)
 
@@ -150,6 +169,15 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(f"wrote {write_campaign_report(args.run_dirs[0])}")
         return 0
 
+    if all(templater.load_run(r)["experiment"] == "avalanche" for r in args.run_dirs):
+        from granflow.postproc import runout  # α, β, <v>_max, L_max vs N (figs. 7.17-7.19)
+
+        rows = runout.write_report(args.run_dirs, args.output)["rows"]
+        for r in rows:
+            print(f"  N = {r['N']}: alpha = {r['alpha']:.3f}, beta = {r['beta']:.3f}, "
+                  f"<v>_max = {r['v_mean_max_m_per_s']:.3g} m/s, L_max = {r['L_max_d']:.0f} d")
+        print(f"wrote {args.output}/runout.csv, runout.json, alpha_beta_vs_N.png")
+        return 0
     rep = write_report(args.run_dirs, args.output)
     s = rep.get("ssh_equation")
     if s:

@@ -31,6 +31,7 @@ from granflow.decks import params as params_mod
 from granflow.decks import templater
 from granflow.engine_paths import engine_command, engine_env
 from granflow.io import atomic_write_text
+from granflow.run_checks import run_checks
 
 RUN_FILE = "run.json"
 _STEP_LINE = re.compile(r"^\s*(\d+)\s+[-+0-9.eE]+")
@@ -98,26 +99,52 @@ def latest_restart(run_dir: Path, engine: str) -> tuple[Path, int] | None:
     return best
 
 
+#: Suffix of the frames a resumed binary dump kept, while the engine rewrites the dump.
+DUMP_PART = ".before-resume"
+
+
 def truncate_dump(path: Path, timestep: int) -> None:
-    """Cut a text dump before its first frame at or after ``timestep`` (the resumed run
-    writes that frame again)."""
+    """Cut a dump (text or binary) before its first frame at or after ``timestep`` (the
+    resumed run writes that frame again); a frame cut short by the kill goes with it.
+
+    LAMMPS ignores ``dump_modify append yes`` for a binary dump and rewrites the file, so
+    a binary dump's kept frames are moved aside to ``<dump>.before-resume`` and put back
+    in front by :func:`join_resumed_dump` once the engine stops. A gzip dump cannot be
+    cut in place and is refused before the engine starts.
+    """
+    from granflow.postproc.dump import dump_format, truncate_frames
+
+    join_resumed_dump(path)  # a join an earlier runner did not get to
     if not path.is_file():
         return
-    cut = None
-    with path.open("rb") as fh:
-        while True:
-            pos = fh.tell()
-            line = fh.readline()
-            if not line:
-                break
-            if line.startswith(b"ITEM: TIMESTEP"):
-                step = int(fh.readline().split()[0])
-                if step >= timestep:
-                    cut = pos
-                    break
-    if cut is not None:
-        with path.open("r+b") as fh:
-            fh.truncate(cut)
+    try:
+        truncate_frames(path, timestep)
+    except ValueError as exc:  # gzip
+        raise RunError(f"{path}: cannot resume: {exc}", {}) from None
+    if dump_format(path).startswith("binary"):
+        os.replace(path, path.with_name(path.name + DUMP_PART))
+
+
+def join_resumed_dump(path: Path) -> None:
+    """Put the frames :func:`truncate_dump` moved aside back in front of the dump the
+    resumed engine wrote (binary frames are self-contained, so the files concatenate)."""
+    import shutil
+
+    part = path.with_name(path.name + DUMP_PART)
+    if not part.is_file():
+        return
+    if path.is_file():
+        tmp = path.with_name(f".{path.name}.joining")
+        with tmp.open("wb") as out:
+            for src in (part, path):
+                with src.open("rb") as fh:
+                    shutil.copyfileobj(fh, out, 1 << 24)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+        part.unlink()
+    else:
+        os.replace(part, path)
 
 
 def _resume_deck(run_dir: Path, rec: dict[str, Any]) -> tuple[str, int]:
@@ -216,6 +243,8 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        if resumed_from is not None:
+            join_resumed_dump(run_dir / rec["run"]["dump_file"])
     state = "interrupted" if stop else "completed"
     problems = list(follow.errors)
     if crash is not None:
@@ -225,6 +254,11 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
             problems.append(f"engine exited with status {code}")
         if follow.last_step is None or follow.last_step < steps:
             problems.append(f"run stopped at step {follow.last_step} of {steps}")
+        if not problems:  # the engine finished: did it do what the parameters asked?
+            found, figures = run_checks(run_dir, rec)
+            problems += found
+            if figures:
+                record["checks"] = figures
         if problems:
             state = "failed"
     record.update(

@@ -1,7 +1,9 @@
 """Time series written by the flow decks (``fix ave/time ... file series.dat``).
 
-Columns: TimeStep, c_ke (translational kinetic energy of the flowing grains, J),
-c_erot (rotational, J), c_vxsum (Σ v_x, m/s). A resumed run writes
+Columns: TimeStep, then the experiment's: c_ke (translational kinetic energy of the flowing
+grains, J), c_erot (rotational, J), c_vxsum (Σ v_x, m/s); the open channel's v_n_channel
+(grains in the channel) and v_n_out (grains removed at the outlet, cumulative). Columns are
+named without the ``c_``/``v_`` prefix. A resumed run writes
 ``series.<restart step>.dat``; :func:`read_series` joins the pieces, the later piece
 winning where they overlap.
 """
@@ -27,7 +29,8 @@ class Series:
     columns: dict[str, np.ndarray]
 
     def __getitem__(self, name: str) -> np.ndarray:
-        return self.columns[name]
+        """A column by its short name (``ke``) or as the deck names it (``c_ke``)."""
+        return self.columns[name] if name in self.columns else self.columns[_short(name)]
 
 
 def _read_one(path: Path) -> tuple[list[str], np.ndarray]:
@@ -45,6 +48,14 @@ def _read_one(path: Path) -> tuple[list[str], np.ndarray]:
     if data.size and len(names) != data.shape[1]:
         raise SeriesError(f"{path}: {data.shape[1]} columns but header names {names}")
     return names, data
+
+
+def _short(column: str) -> str:
+    """``c_ke`` -> ``ke``, ``v_n_out`` -> ``n_out``: the engine's compute/variable prefix off."""
+    for prefix in ("c_", "v_"):
+        if column.startswith(prefix):
+            return column[len(prefix):]
+    return column
 
 
 def read_series(run_dir: str | Path, dt: float) -> Series:
@@ -73,5 +84,5 @@ def read_series(run_dir: str | Path, dt: float) -> Series:
         kept.append(data)
     table = np.concatenate(kept)
     step = table[:, 0].astype(np.int64)
-    cols = {name.removeprefix("c_"): table[:, j] for j, name in enumerate(names) if j > 0}
+    cols = {_short(name): table[:, j] for j, name in enumerate(names) if j > 0}
     return Series(step=step, time=step * dt, columns=cols)

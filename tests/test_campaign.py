@@ -13,6 +13,7 @@ import pytest
 
 from granflow.campaign import sweep as S
 from granflow.campaign import status as ST
+from granflow.decks import templater
 from granflow.postproc.dump import iter_frames
 
 from conftest import granflow, granflow_exe
@@ -226,7 +227,7 @@ def test_killed_launch_relaunches_without_rerunning_completed_points(tmp_path):
     assert [state(n) for n in second] == ["interrupted", "interrupted"]
     done = {n: ((out / "runs" / n / "run.json").read_bytes(),
                 (out / "runs" / n / "run.json").stat().st_mtime_ns,
-                (out / "runs" / n / "dump.atoms").stat().st_mtime_ns) for n in first}
+                templater.dump_path(out / "runs" / n).stat().st_mtime_ns) for n in first}
     rep = json.loads(granflow("status", str(out), "--json").stdout)
     assert [r["state"] for r in rep["runs"]] == ["done", "done", "interrupted", "interrupted"]
 
@@ -236,14 +237,14 @@ def test_killed_launch_relaunches_without_rerunning_completed_points(tmp_path):
     for n in first:  # untouched
         f = out / "runs" / n
         assert ((f / "run.json").read_bytes(), (f / "run.json").stat().st_mtime_ns,
-                (f / "dump.atoms").stat().st_mtime_ns) == done[n]
+                templater.dump_path(f).stat().st_mtime_ns) == done[n]
     scratch, resumed = run_json(out, second[0]), run_json(out, second[1])
     assert scratch["state"] == resumed["state"] == "completed"
     assert scratch["resumed_from_step"] is None  # no restart files: rerun from the start
     assert resumed["resumed_from_step"] >= 20000  # continued from its restart file
     for n in first + second:  # every dump whole: each frame once, in order, to the last step
         rec = run_json(out, n)
-        steps = [f.timestep for f in iter_frames(out / "runs" / n / "dump.atoms")]
+        steps = [f.timestep for f in iter_frames(templater.dump_path(out / "runs" / n))]
         assert steps == sorted(set(steps)) and steps[-1] == rec["steps"] - rec["steps"] % 2000
 
 
@@ -267,5 +268,6 @@ def test_failed_point_is_retried_only_when_asked(tmp_path):
     assert run_json(out, "e_n=0.6__N=40")["state"] == "completed"
     assert (out / "runs" / "e_n=0.6__N=30" / "run.json").read_bytes() == before
     assert sorted(p.name for p in (out / "runs" / "e_n=0.6__N=40").iterdir()) == [
-        "dump.atoms", "in.lammps", "log.lammps", "params.json", "restart", "run.json"]
+        templater.dump_path(out / "runs" / "e_n=0.6__N=40").name, "in.lammps", "log.lammps",
+        "params.json", "restart", "run.json"]
     assert [s.state for s in ST.statuses(out)] == ["done", "done"]

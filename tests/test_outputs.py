@@ -19,7 +19,7 @@ def test_export_vtk_matches_the_dump(tmp_path):
     runner.run(run_dir, progress=False)
     r = granflow("export", str(run_dir), "--vtk")
     assert r.returncode == 0, r.stderr
-    frames = read_frames(run_dir / "dump.atoms", sort_by_id=True)
+    frames = read_frames(templater.dump_path(run_dir), sort_by_id=True)
     vtus = sorted((run_dir / "vtk").glob("frame_*.vtu"))
     assert len(vtus) == len(frames) > 2
     last = meshio.read(vtus[-1])

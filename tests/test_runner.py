@@ -74,8 +74,8 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, engine):
     assert rec["state"] == "interrupted" and rec["last_step"] < rec["steps"]
     assert granflow("run", "-q", "--resume", str(killed)).returncode == 0
     assert granflow("run", "-q", str(straight)).returncode == 0
-    a = list(iter_frames(killed / "dump.atoms", sort_by_id=True))
-    b = list(iter_frames(straight / "dump.atoms", sort_by_id=True))
+    a = list(iter_frames(templater.dump_path(killed), sort_by_id=True))
+    b = list(iter_frames(templater.dump_path(straight), sort_by_id=True))
     steps = [f.timestep for f in a]
     assert steps == sorted(set(steps)) == [f.timestep for f in b]
     np.testing.assert_allclose(a[-1]["x"], b[-1]["x"], rtol=0, atol=1e-12)
@@ -99,7 +99,7 @@ def test_two_mpi_ranks_give_the_same_pulse(tmp_path, engine):
     run_dir = templater.write_run_dir(p, engine, tmp_path / "np2")
     rec = runner.run(run_dir, np=2, progress=False)
     assert rec["np"] == 2 and "2 procs" in (run_dir / f"log.{engine}").read_text()
-    frames = list(iter_frames(run_dir / "dump.atoms", sort_by_id=True))
+    frames = list(iter_frames(templater.dump_path(run_dir), sort_by_id=True))
     t = np.array([f.timestep for f in frames]) * p["dt"]
     v = np.stack([f["vx"] for f in frames])
     from granflow.validation import measure

@@ -1,0 +1,65 @@
+"""Checks of a finished run's own output, by experiment, that make the runner fail it.
+
+The engine can finish cleanly and still not have done what the parameters asked: both
+engines insert fewer grains than requested, with only a warning, when the inlet is
+congested (LAMMPS ``fix deposit``: "Particle deposition was unsuccessful"; LIGGGHTS:
+"Less insertions than requested"). :func:`inflow_rate` measures the rate actually
+achieved from the run's time series; the runner fails the run when it falls short of the
+requested Q by more than ``q_tolerance``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+#: Default largest shortfall of the achieved inflow rate, as a fraction of Q.
+Q_TOLERANCE = 0.05
+
+
+def inflow_rate(time: np.ndarray, n_in: np.ndarray, t_stop: float) -> float:
+    """Achieved inflow rate (grains/s): least-squares slope of the cumulative count of
+    inserted grains n_in(t) = N_channel(t) + n_out(t) over the samples with t ≤ t_stop."""
+    keep = time <= t_stop * (1 + 1e-9)
+    if keep.sum() < 2:
+        raise ValueError("fewer than two time-series samples while the inflow runs")
+    return float(np.polyfit(time[keep], n_in[keep], 1)[0])
+
+
+def check_inflow(run_dir: Path, rec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
+    """Problems (empty when fine) and the measured figures for ``run.json``."""
+    from granflow.postproc.series import SeriesError, read_series
+
+    values, derived = rec["values"], rec["derived"]
+    try:
+        s = read_series(run_dir, derived["dt"])
+    except SeriesError as exc:
+        return [f"inflow: cannot measure the achieved rate: {exc}"], {}
+    n_in = s["n_channel"] + s["n_out"]
+    t_stop = min(values.get("t_inflow", np.inf), float(s.time[-1]))
+    q = values["Q"]
+    tol = values.get("q_tolerance", Q_TOLERANCE)
+    try:
+        achieved = inflow_rate(s.time, n_in, t_stop)
+    except ValueError as exc:
+        return [f"inflow: cannot measure the achieved rate: {exc}"], {}
+    figures = {"Q_requested": q, "Q_achieved": achieved, "shortfall": 1 - achieved / q,
+               "q_tolerance": tol, "n_inserted": int(n_in[-1]), "n_out": int(s["n_out"][-1])}
+    if achieved < (1 - tol) * q:
+        return [f"inflow: achieved Q = {achieved:.4g} grains/s is {100 * (1 - achieved / q):.1f} % "
+                f"below the requested Q = {q:.4g} (q_tolerance = {tol:g}): the jet is congested "
+                "(raise v_jet or jet_length, lower Q) or grains left the box"], figures
+    return [], figures
+
+
+#: experiment name -> check(run_dir, params record) -> (problems, figures for run.json)
+CHECKS: dict[str, Callable[[Path, dict[str, Any]], tuple[list[str], dict[str, Any]]]] = {
+    "ssh-open": check_inflow,
+}
+
+
+def run_checks(run_dir: Path, rec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
+    check = CHECKS.get(rec["experiment"])
+    return check(run_dir, rec) if check else ([], {})

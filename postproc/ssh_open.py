@@ -1,0 +1,279 @@
+"""Analysis of one open-channel SSH run (thesis §5.2.1, §5.3): from the run to numbers.
+
+``analyze_run(run_dir)`` reads the run's time series (grains in the channel N(t), grains
+removed at the outlet n_out(t), both every ``series_dt``) and its dump frames, and returns
+an :class:`OpenAnalysis`:
+
+- inflow: the achieved rate Q_in (slope of n_in = N + n_out) against the requested Q,
+  Q_in(t), Q_out(t) and Q_SSH = Q_in − Q_out (Fig. 5.28);
+- the front's arrival at the outlet, and the steady state: the window where N(t) is a
+  plateau (:func:`steady.steady_window`);
+- heap growth (§5.3): the lateral heap area A_t = (N − N_flow) V_grain/(ν W) fitted with
+  A_t = A∞ (1 − exp(−(t − t0)/τ)) (γ = 1/τ), and the BCRE angle θ + arctan(2 A∞/L²) to set
+  beside the measured φ;
+- in the steady window, over the uniform part of the channel (past the jet's transition
+  zone, short of the outlet): φ by the three velocity estimators φ1, φ2, φ3 (§5.2.1) and
+  from the free-surface slope, and the flowing layer (H, h, V_surface) in several windows
+  along x with its largest relative deviation (uniformity);
+- traffic waves (§5.3.6): δH(x, t) over the steady frames and the speeds v_surf, v_up
+  (meaningful only when the dump is frequent, ``dump_dt`` ≲ d/V_surface).
+
+:func:`write_analysis` writes ``analysis/analysis.json``, the series and profiles as CSV,
+and the figures, each atomically. The pure pieces live in :mod:`channel`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from granflow.io import atomic_write_text, columns_csv
+from granflow.run_checks import inflow_rate
+
+from . import channel, profiles, steady
+from .dump import iter_frames
+from .errors import AnalysisError, load_finished_run
+from .series import read_series
+
+ANALYSIS_DIR = "analysis"
+#: The uniform part of the channel starts this many d past the jet's end (the thesis's
+#: transition zone between the feeding and the established flow, §5.1.1 Fig. 5.5) ...
+TRANSITION_D = 5.0
+#: ... and ends this many d before the outlet, where the grains accelerate off the edge.
+OUTLET_ZONE_D = 3.0
+#: Number of windows along x for the uniformity of the flowing layer.
+N_WINDOWS = 3
+#: Heap packing fraction used for A_t when the run's heap is too thin to measure it
+#: (the thesis's ν0 = 0.631, §6.1.1).
+NU_HEAP_DEFAULT = 0.631
+#: Relative tolerance of the plateau test on N(t).
+STEADY_REL_TOL = 0.05
+#: X bins of the surface height field for the traffic waves, in d.
+WAVE_BIN_D = 1.0
+
+
+@dataclass
+class OpenAnalysis:
+    record: dict[str, Any]
+    series: dict[str, np.ndarray]
+    along_x: dict[str, np.ndarray]
+    surface: dict[str, np.ndarray]
+    waves: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _uniform_region(v: dict[str, Any], d: float) -> tuple[float, float]:
+    lo = d + v["jet_length"] + TRANSITION_D * d
+    hi = v["L"] - OUTLET_ZONE_D * d
+    if hi - lo < 3 * d:
+        raise AnalysisError(
+            f"L = {v['L'] / d:.3g}d leaves no uniform region between the jet's transition zone "
+            f"(to x = {lo / d:.3g}d) and the outlet zone (from {hi / d:.3g}d); lengthen the channel")
+    return lo, hi
+
+
+def _heap_packing(frames, d: float, W: float, x_lo: float, x_hi: float, y_base: float) -> float:
+    """Mean packing fraction of the static heap, in the uniform region between 1 d above
+    the base and 1 d below the flowing layer's base; NU_HEAP_DEFAULT if thinner than 2 d."""
+    if y_base - 2 * d < 2 * d:
+        return NU_HEAP_DEFAULT
+    edges = np.array([d, y_base - d])
+    nu = 0.0
+    for f in frames:
+        sel = (f["x"] >= x_lo) & (f["x"] < x_hi)
+        nu += profiles.packing_fraction_profile(f["y"][sel], f["radius"][sel], edges,
+                                                (x_hi - x_lo) * W)[0]
+    return float(nu / len(frames))
+
+
+def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = None,
+                steady_tol: float | None = None) -> OpenAnalysis:
+    """Analyse a finished ``ssh-open`` run (see the module docstring).
+
+    ``window``: the steady window [t0, t1] in s (default: found on N(t)); ``steady_tol``: the
+    plateau test's relative tolerance (default the run's ``steady_tol``, else 5 %).
+    """
+    run_dir = Path(run_dir)
+    rec, run = load_finished_run(run_dir, "ssh-open")
+    v, dv = rec["values"], rec["derived"]
+    d, L, W, dt, theta, q_req = v["d"], v["L"], v["W"], dv["dt"], v["theta"], v["Q"]
+    if steady_tol is None:
+        steady_tol = v.get("steady_tol", STEADY_REL_TOL)
+
+    # Time series: inflow, outflow, grains in the channel.
+    s = read_series(run_dir, dt)
+    t, n_channel, n_out = s.time, s["n_channel"], s["n_out"]
+    n_in = n_channel + n_out
+    t_stop = min(v.get("t_inflow", math.inf), float(t[-1]))
+    q_in = inflow_rate(t, n_in, t_stop)
+    rates = channel.net_inflow(t, n_in, n_out)
+    reached = np.flatnonzero(n_out > 0)
+    if reached.size == 0:
+        raise AnalysisError(f"{run_dir}: no grain reached the outlet in {t[-1]:.3g} s; run longer")
+    t_front = float(t[reached[0]])
+    inflow = t <= t_stop * (1 + 1e-9)
+    if window is None:
+        w = steady.steady_window(t[inflow], n_channel[inflow], rel_tol=steady_tol)
+        if w is None:
+            raise AnalysisError(
+                f"{run_dir}: no steady state: N(t) has no plateau within {steady_tol:.0%} while "
+                "the inflow runs (run longer, loosen --steady-tol, or give --window T0:T1)")
+        t0, t1, criterion = w.t_start, w.t_end, w.criterion
+    else:
+        t0, t1 = window
+        criterion = f"given by the user: t in [{t0}, {t1}] s"
+    in_w = (t >= t0) & (t <= t1)
+
+    frames = [f for f in iter_frames(run_dir / rec["run"]["dump_file"]) if t0 <= f.timestep * dt <= t1]
+    if len(frames) < 3:
+        raise AnalysisError(f"{run_dir}: only {len(frames)} dump frames in the steady window "
+                            f"[{t0:.3g}, {t1:.3g}] s; dump more often (dump_dt)")
+    x_lo, x_hi = _uniform_region(v, d)
+    cat = {k: np.concatenate([f[k] for f in frames]) for k in ("x", "y", "z", "vx", "vy", "radius")}
+    uni = (cat["x"] >= x_lo) & (cat["x"] < x_hi)
+    sub = {k: a[uni] for k, a in cat.items()}
+
+    # Free-surface angle: velocities (§5.2.1) and the surface's slope.
+    phis = channel.phi_estimators(sub["x"], sub["y"], sub["vx"], sub["vy"], d=d, theta=theta, z=sub["z"])
+    n_bins = max(3, int((x_hi - x_lo) / (2 * d)))
+    surf_edges = np.linspace(x_lo, x_hi, n_bins + 1)
+    surf = channel.free_surface_profile(sub["x"], sub["y"], d=d, bins=surf_edges, radius=sub["radius"],
+                                        min_count=10 * len(frames))
+    ok = np.isfinite(surf.H)
+    angle = channel.phi_from_surface(surf.x_centres[ok], surf.H[ok], theta)
+
+    # The flowing layer along x: uniformity.
+    win_edges = np.linspace(x_lo, x_hi, N_WINDOWS + 1)
+    try:
+        ax = channel.profiles_along_x(sub["x"], sub["y"], sub["vx"], d=d, x_edges=win_edges,
+                                      radius=sub["radius"])
+    except ValueError as exc:
+        raise AnalysisError(f"{run_dir}: the flowing layer along x: {exc}") from None
+    h_mean = float(np.nanmean(ax.h))
+
+    # Heap growth (§5.3): A_t from N(t), the grains of the flowing layer and the jet removed.
+    speeds = np.hypot(cat["vx"], cat["vy"])
+    n_flow = float(np.sum(speeds >= phis["v_min"]) / len(frames))
+    nu_heap = _heap_packing(frames, d, W, x_lo, x_hi, float(np.nanmin(ax.y_base)))
+    area = channel.heap_area_from_counts(n_channel, n_flowing=n_flow, d=d, nu=nu_heap, W=W)
+    # Fitted from the first sample where the heap exists (N above the flowing layer's
+    # count), with t0 free: before it the channel is still filling with flowing grains.
+    started = np.flatnonzero(inflow & (area > 0))
+    grow = inflow & (t >= (t[started[0]] if started.size else math.inf))
+    bcre = None
+    try:
+        bcre = channel.fit_bcre(t[grow], area[grow], t0=None)
+    except (RuntimeError, ValueError):
+        pass
+    phi_bcre = (float(channel.heap_angle_from_area(bcre.A_inf, L, theta)) if bcre else None)
+
+    # Traffic waves (§5.3.6) over the steady frames, across the uniform region.
+    waves: dict[str, np.ndarray] = {}
+    wave_rec: dict[str, Any] = {"frames": len(frames), "dump_dt_s": rec["run"]["dump_every"] * dt}
+    wave_edges = np.arange(x_lo, x_hi + 0.5 * WAVE_BIN_D * d, WAVE_BIN_D * d)
+    try:
+        hf = channel.surface_height_field([f.timestep * dt for f in frames], [f["x"] for f in frames],
+                                          [f["y"] for f in frames], d=d, x_edges=wave_edges,
+                                          min_count=5)
+        dH = channel.delta_H(hf.H)
+        ws = channel.wave_speeds(dH, hf.x, hf.t)
+        waves = {"x_m": hf.x, "t_s": hf.t, "delta_H_m": dH}
+        # The slant stack sees speeds up to the span crossed in 8 frames; a surface speed
+        # above that (the grains' own, ≈ V_surface) cannot be measured from this dump.
+        fastest = (x_hi - x_lo) / (wave_rec["dump_dt_s"] * 8)
+        wave_rec.update(v_surf_m_per_s=ws.v_surf, v_up_m_per_s=ws.v_up,
+                        semblance_surf=ws.semblance_surf, semblance_up=ws.semblance_up,
+                        fastest_resolvable_m_per_s=fastest,
+                        v_surf_resolved=bool(fastest > 1.2 * float(np.nanmax(ax.v_surf))))
+    except ValueError as exc:
+        wave_rec["skipped"] = str(exc)
+
+    q_out_w = float(rates.Q_out[in_w].mean())
+    record = {
+        "experiment": rec["experiment"],
+        "engine": rec["engine"],
+        "engine_version": run.get("engine_version"),
+        "parameters": v,
+        "seed": v.get("seed"),
+        "derived": dv,
+        "run": {k: run.get(k) for k in ("state", "steps", "wall_time_s", "np", "started", "ended")},
+        "inflow": {"Q_requested": q_req, "Q_achieved": q_in, "Q_achieved_rel": q_in / q_req,
+                   "Q_out_steady": q_out_w, "Q_out_over_Q_in": q_out_w / q_in,
+                   "n_inserted": int(n_in[-1]), "n_out": int(n_out[-1])},
+        "front_at_outlet_s": t_front,
+        "steady_window": {"t_start_s": t0, "t_end_s": t1, "frames": len(frames), "criterion": criterion},
+        "N_steady": float(n_channel[in_w].mean()),
+        "uniform_region_d": [x_lo / d, x_hi / d],
+        "phi": {**{k: phis[k] for k in ("phi1", "phi2", "phi3", "spread")},
+                "from_surface": angle.phi, "from_surface_err": angle.phi_err,
+                "v_min_m_per_s": phis["v_min"], "n_grains": phis["n_grains"]},
+        "flowing_layer": {
+            "x_d": (ax.x_centres / d).tolist(), "H_d": (ax.H / d).tolist(), "h_d": (ax.h / d).tolist(),
+            "v_surface_m_per_s": ax.v_surf.tolist(), "h_mean_d": h_mean / d, "h_over_W": h_mean / W,
+            "h_max_rel_dev": channel.max_relative_deviation(ax.h),
+            "v_surface_max_rel_dev": channel.max_relative_deviation(ax.v_surf),
+            "method": "h: tangent to V_x(y) extended to V_x = 0 (§5.1.2), in windows along x",
+        },
+        "heap": {
+            "nu_heap": nu_heap, "N_flowing": n_flow,
+            "bcre_fit": None if bcre is None else {
+                "A_inf_m2": bcre.A_inf, "A_inf_err_m2": bcre.A_inf_err, "tau_s": bcre.tau,
+                "tau_err_s": bcre.tau_err, "gamma_per_s": bcre.gamma, "gamma_err_per_s": bcre.gamma_err,
+                "t0_s": bcre.t0, "residual_rms_m2": bcre.residual_rms,
+                "residual_rms_rel": bcre.residual_rms / bcre.A_inf, "n": bcre.n,
+                "phi_bcre": phi_bcre,
+                "model": "A_t = A_inf (1 - exp(-(t - t0)/tau)), A_t = (N - N_flow) V_grain/(nu W) (§5.3)"},
+        },
+        "waves": wave_rec,
+        "units": {"angles": "deg", "Q": "grains/s", "lengths": "d unless the key says otherwise"},
+    }
+    series = {"time_s": t, "N_channel": n_channel, "n_out": n_out, "n_in": n_in, "A_m2": area,
+              "Q_in": rates.Q_in, "Q_out": rates.Q_out, "Q_ssh": rates.Q_ssh}
+    if bcre is not None:
+        series["A_fit_m2"] = channel.bcre_model(t, bcre.A_inf, bcre.tau, bcre.t0)
+    along = {"x_m": ax.x_centres, "H_m": ax.H, "h_m": ax.h, "y_base_m": ax.y_base,
+             "v_surface_m_per_s": ax.v_surf, "count": ax.count}
+    surface = {"x_m": surf.x_centres, "H_m": surf.H}
+    return OpenAnalysis(record=record, series=series, along_x=along, surface=surface, waves=waves)
+
+
+def write_analysis(a: OpenAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
+    """Write analysis/analysis.json, series.csv, along_x.csv, surface.csv and the figures."""
+    out = Path(run_dir) / ANALYSIS_DIR
+    out.mkdir(exist_ok=True)
+    atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
+    atomic_write_text(out / "series.csv", columns_csv(a.series))
+    atomic_write_text(out / "along_x.csv", columns_csv(a.along_x))
+    atomic_write_text(out / "surface.csv", columns_csv(a.surface))
+    if plots:
+        from . import plots_channel
+        plots_channel.open_run_figures(a, out)
+    return out
+
+
+def summary(a: OpenAnalysis) -> str:
+    """A few lines for the terminal."""
+    r = a.record
+    i, p, fl, w = r["inflow"], r["phi"], r["flowing_layer"], r["steady_window"]
+    fit = r["heap"]["bcre_fit"]
+    lines = [
+        f"inflow Q = {i['Q_achieved']:.4g} grains/s ({100 * i['Q_achieved_rel']:.1f} % of the requested "
+        f"{i['Q_requested']:.4g}); front at the outlet at {r['front_at_outlet_s']:.3g} s",
+        f"steady window t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s ({w['frames']} frames), "
+        f"N = {r['N_steady']:.0f} grains in the channel, Q_out/Q_in = {i['Q_out_over_Q_in']:.3f}",
+        f"phi1 = {p['phi1']:.2f}, phi2 = {p['phi2']:.2f}, phi3 = {p['phi3']:.2f} deg (spread "
+        f"{p['spread']:.2f}); from the surface {p['from_surface']:.2f} ± {p['from_surface_err']:.2f} deg "
+        f"(theta = {r['parameters']['theta']:g})",
+        f"h = {fl['h_mean_d']:.2f} d (h/W = {fl['h_over_W']:.3f}), along x within "
+        f"{100 * fl['h_max_rel_dev']:.0f} % (h) and {100 * fl['v_surface_max_rel_dev']:.0f} % (V_surface)",
+    ]
+    if fit:
+        lines.append(f"heap: A_inf = {fit['A_inf_m2'] / r['parameters']['d'] ** 2:.4g} d^2, tau = "
+                     f"{fit['tau_s']:.3g} ± {fit['tau_err_s']:.2g} s, gamma = {fit['gamma_per_s']:.3g} /s, "
+                     f"rms residual {100 * fit['residual_rms_rel']:.1f} % of A_inf; BCRE angle "
+                     f"{fit['phi_bcre']:.2f} deg")
+    return "\n  ".join(lines)

@@ -1,0 +1,144 @@
+"""The open inclined channel (thesis §5.2.1, §5.3) on both engines: a heap grows and saturates.
+
+One small channel per engine (W = 4d, L = 24d, θ = 45°, Q = 4000 grains/s, soft k_n at the
+thesis's e_n = 0.40), run once per session and shared by the tests of that engine.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import ENGINE_PARAMS, granflow, needs_liggghts
+from granflow.decks import params, templater
+from granflow.decks.params import ParameterError
+from granflow.postproc import channel, ssh_open
+from granflow.runner import RunError, run
+
+SMALL = {"W": "4d", "L": "24d", "H": "30d", "jet_height": "22d", "jet_length": "6d", "Q": 4000.0,
+         "theta": 45.0, "t_end": 2.0, "dump_dt": 0.05, "series_dt": 0.01, "steady_tol": 0.1}
+
+
+_RUNS: dict[str, tuple] = {}
+
+
+def _small_channel(engine: str, tmp_path_factory) -> tuple:
+    """The small channel's run and analysis on ``engine``, once per session."""
+    if engine not in _RUNS:
+        out = tmp_path_factory.mktemp(f"open-{engine}") / "run"
+        templater.write_run_dir(params.resolve("ssh-open", SMALL, engine=engine), engine, out)
+        run(out, np=1, progress=False)
+        a = ssh_open.analyze_run(out)
+        ssh_open.write_analysis(a, out)
+        _RUNS[engine] = (engine, out, a)
+    return _RUNS[engine]
+
+
+@pytest.fixture(scope="module", params=ENGINE_PARAMS)
+def small_channel(request, tmp_path_factory):
+    return _small_channel(request.param, tmp_path_factory)
+
+
+def test_bad_jet_is_refused_before_any_engine(tmp_path):
+    # 9000 grains/s through a 2d x 3d jet at 1 m/s would be a jet denser than 0.3.
+    bad = {"W": "4d", "jet_length": "2d", "v_jet": 1.0}
+    with pytest.raises(ParameterError, match=r"Q = 9000.*packing fraction"):
+        templater.write_run_dir(params.resolve("ssh-open", bad), "lammps", tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+    r = granflow("new", "ssh-open", "-o", str(tmp_path / "y"), "--set", "jet_length=30d", "--set", "L=20d")
+    assert r.returncode != 0 and "jet_length" in r.stderr and not (tmp_path / "y").exists()
+
+
+def test_insertion_period_makes_q_exact():
+    p = params.resolve("ssh-open", {"Q": 7000.0})
+    every, dt = p.derived["insert_every"], p.derived["dt"]
+    assert every * dt * 7000.0 == pytest.approx(1.0, rel=1e-12)
+    assert dt <= p.derived["dt_requested"] and dt > p.derived["dt_requested"] * (1 - 1 / every)
+
+
+def test_meshes_written_beside_the_deck(tmp_path):
+    out = templater.write_run_dir(params.resolve("ssh-open", SMALL, engine="liggghts"), "liggghts",
+                                  tmp_path / "run")
+    from granflow.wall_meshes import validate_stl
+
+    deck = (out / "in.liggghts").read_text()
+    for name in ("floor", "back", "side_lo", "side_hi", "outlet"):
+        assert f"file {name}.stl" in deck
+        validate_stl(out / f"{name}.stl", name=name)
+
+
+def test_inflow_achieved_and_heap_saturates(small_channel):
+    engine, out, a = small_channel
+    r = a.record
+    # One grain every M steps, none refused: the achieved rate is the requested one to
+    # the counting resolution (a few grains over ~8000).
+    assert r["inflow"]["Q_achieved_rel"] == pytest.approx(1.0, abs=0.01)
+    checks = json.loads((out / "run.json").read_text())["checks"]
+    assert checks["Q_achieved"] == pytest.approx(r["inflow"]["Q_achieved"], rel=1e-12)
+    # N(t) rises well past its value when the front reaches the outlet, then a plateau
+    # (the steady window, found on N(t) to 10 %) where Q_out balances Q_in.
+    t, n = a.series["time_s"], a.series["N_channel"]
+    at_front = n[t <= r["front_at_outlet_s"]].max()
+    assert at_front < 0.7 * r["N_steady"]
+    assert r["steady_window"]["t_start_s"] > r["front_at_outlet_s"]
+    assert r["inflow"]["Q_out_over_Q_in"] == pytest.approx(1.0, abs=0.1)
+
+
+def test_free_surface_steeper_than_channel(small_channel):
+    engine, out, a = small_channel
+    p, theta = a.record["phi"], SMALL["theta"]
+    # A static heap under the flow: every estimator finds phi above theta by degrees, and
+    # they agree within 3° (thesis: 1° on 50 000 grains; here ~900 flowing grains over 30
+    # frames, and phi3, a mean of ratios V_Y/V_X, weighs the slow grains most).
+    for k in ("phi1", "phi2", "phi3"):
+        assert p[k] > theta + 3.0, (k, p[k])
+    assert p["spread"] < 3.0
+    assert abs(p["from_surface"] - p["phi2"]) < 3.0 + 3 * p["from_surface_err"]
+
+
+def test_flowing_layer_uniform_along_x(small_channel):
+    engine, out, a = small_channel
+    fl = a.record["flowing_layer"]
+    # Three windows of 3d along the uniform part: h within 35 % of its mean (h is ~10 d,
+    # from tangents on d/2 slabs over ~30 frames), the surface speed within 25 %. Under the
+    # flowing layer a static heap, thickest upstream (§5.1.1: it thins towards the outlet).
+    assert fl["h_mean_d"] > 2.0
+    assert fl["H_d"][0] - fl["h_d"][0] > 2.0
+    assert fl["h_max_rel_dev"] < 0.35
+    assert fl["v_surface_max_rel_dev"] < 0.25
+
+
+def test_bcre_fit_of_the_run(small_channel):
+    engine, out, a = small_channel
+    fit = a.record["heap"]["bcre_fit"]
+    assert fit is not None
+    assert fit["A_inf_m2"] > 0 and 0 < fit["tau_s"] < SMALL["t_end"]
+    assert fit["residual_rms_rel"] < 0.1
+    assert (out / "analysis" / "analysis.json").is_file()
+
+
+def test_congested_jet_fails_the_run(tmp_path):
+    # A jet inside the pile (1d above a nearly flat channel): insertions are refused as the
+    # grains pile up under it, and the runner must say so instead of finishing quietly.
+    p = params.resolve("ssh-open", {"W": "3d", "L": "12d", "H": "10d", "jet_height": "1d",
+                                    "jet_length": "8d", "theta": 5.0, "Q": 3000.0, "v_jet": 4.0,
+                                    "t_end": 0.4})
+    out = templater.write_run_dir(p, "lammps", tmp_path / "run")
+    with pytest.raises(RunError, match=r"inflow: achieved Q = .* below the requested Q = 3000"):
+        run(out, progress=False)
+    assert json.loads((out / "run.json").read_text())["state"] == "failed"
+
+
+@pytest.mark.liggghts
+@needs_liggghts
+def test_engines_agree_on_the_heap(tmp_path_factory):
+    # The same parameter file on both engines: the same physics to within the run-to-run
+    # scatter of a small random-inflow channel (different random jets): phi within 3°,
+    # grains in the channel within 10 %, h within 25 %.
+    a, b = (_small_channel(e, tmp_path_factory)[2].record for e in ("lammps", "liggghts"))
+    assert abs(a["phi"]["phi1"] - b["phi"]["phi1"]) < 3.0
+    assert b["N_steady"] == pytest.approx(a["N_steady"], rel=0.10)
+    assert b["flowing_layer"]["h_mean_d"] == pytest.approx(a["flowing_layer"]["h_mean_d"], rel=0.25)

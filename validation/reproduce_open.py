@@ -1,0 +1,126 @@
+"""Reproduce the thesis's open-channel SSH run (§5.2.1) and its periodic equivalent (§5.2.2).
+
+The thesis: W = 5d, L = 500d, Q = 9000 grains/s, μ = μ_wall = 0.8 → φ = 59° ± 1°; the
+periodic cell at 59° carries 9400 grains/s (58° → 8800, 60° → 10 100), so Q_per/Q = 9400/9000.
+Here, at the scale this machine allows: L = 60d, k_n softened to 4000 N/m at the thesis's
+e_n = 0.40 (dt = t_c/50 then 3.2× longer), θ = 50° (the thesis does not state its channel's
+inclination). The inflow stops at t_inflow so the run also shows the heap's relaxation.
+The periodic cell (W = 5d, L = 10d, 2400 grains, the same grains) is then run at the open
+run's φ1 and gives Q_per.
+
+Writes ``validation/ssh_open.md`` and ``.json``; runs that completed in ``--work`` are reused.
+
+    python -m granflow.validation.reproduce_open [--work DIR] [--engine lammps] [--np 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from granflow import runner
+from granflow.io import atomic_write_text
+from granflow.postproc import channel, ssh, ssh_open
+
+HERE = Path(__file__).parent
+OPEN = {"W": "5d", "L": "60d", "H": "55d", "theta": 50.0, "Q": 9000.0, "jet_height": "45d",
+        "jet_length": "10d", "t_end": 7.0, "t_inflow": 5.5, "dump_dt": 0.05, "series_dt": 0.01,
+        "restart_every": 100000}
+PERIODIC = {"W": "5d", "L": "10d", "N": 2400, "kn": 4000.0, "e_n": 0.4, "t_end": 3.0,
+            "dump_dt": 0.02, "steady_tol": 0.15}
+THESIS = {"phi": 59.0, "phi_err": 1.0, "Q": 9000.0, "Q_per_at_59": 9400.0,
+          "source": "§5.2.1 Fig. 5.16 (W = 5d, L = 500d, Q = 9000 part/s, μ = 0.8: φ = 59° ± 1°); "
+                    "§5.2.2 (periodic W = 5d: 58° → 8800, 59° → 9400, 60° → 10 100 part/s)"}
+
+
+def relaxation(a: ssh_open.OpenAnalysis, t_inflow: float) -> dict[str, float]:
+    """N(t) after the inflow stops: grains left at the end and the fraction of the heap lost."""
+    t, n = a.series["time_s"], a.series["N_channel"]
+    after = t > t_inflow
+    if not after.any():
+        return {}
+    n_stop = float(np.interp(t_inflow, t, n))
+    return {"t_after_s": float(t[after][-1] - t_inflow), "N_at_stop": n_stop,
+            "N_end": float(n[after][-1]), "fraction_left": float(n[after][-1] / n_stop)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=Path("runs/reproduce-open"))
+    ap.add_argument("--engine", default="lammps", choices=("lammps", "liggghts"))
+    ap.add_argument("--np", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=HERE)
+    args = ap.parse_args(argv)
+
+    open_dir = runner.ensure_run("ssh-open", OPEN, args.engine, args.work / args.engine / "open-W5", np=args.np)
+    a = ssh_open.analyze_run(open_dir)
+    ssh_open.write_analysis(a, open_dir)
+    r = a.record
+    phi = round(r["phi"]["phi1"], 1)
+    per_dir = runner.ensure_run("ssh-periodic", {**PERIODIC, "phi": phi}, args.engine,
+                                args.work / args.engine / f"periodic-W5-phi{phi:g}", np=args.np)
+    pa = ssh.analyze_run(per_dir)
+    ssh.write_analysis(pa, per_dir)
+    q_per = pa.record["flow_rate"]["Q_particles_per_s"]
+    q_open = r["inflow"]["Q_achieved"]
+    ratio = channel.equivalence_ratio(q_open, q_per)
+    result = {"open": r, "periodic": {"phi": phi, "Q_per": q_per, "run": str(per_dir),
+                                      "h_d": pa.record["flowing_thickness"]["h_d"]},
+              "Q_per_over_Q": ratio.value, "relaxation": relaxation(a, OPEN["t_inflow"]),
+              "thesis": THESIS, "engine": args.engine}
+    atomic_write_text(args.out / "ssh_open.json", json.dumps(result, indent=2, default=float) + "\n")
+    atomic_write_text(args.out / "ssh_open.md", report(result))
+    print(report(result))
+    return 0
+
+
+def report(res: dict[str, Any]) -> str:
+    r, per, th = res["open"], res["periodic"], res["thesis"]
+    p, fl, fit, inf = r["phi"], r["flowing_layer"], r["heap"]["bcre_fit"], r["inflow"]
+    v = r["parameters"]
+    d = v["d"]
+    rel = res["relaxation"]
+    lines = [
+        "# Open-channel SSH run (§5.2.1) and its periodic equivalent (§5.2.2)",
+        "",
+        f"Engine: {r['engine_version']}; regenerate with `python -m granflow.validation.reproduce_open`.",
+        "",
+        f"Scale: W = {v['W'] / d:g}d, L = {v['L'] / d:g}d (thesis 500d), θ = {v['theta']:g}° (not stated "
+        f"in the thesis), Q = {v['Q']:g} grains/s, μ = μ_wall = {v['mu']:g}, k_n = {v['kn']:g} N/m at "
+        f"e_n = {v['e_n']:g} (thesis 40 000 N/m), dt = {r['derived']['dt']:.3g} s; "
+        f"{r['run']['steps']} steps in {r['run']['wall_time_s']:.0f} s of wall time.",
+        "",
+        "| quantity | this run | thesis |",
+        "|---|---|---|",
+        f"| achieved inflow Q (grains/s) | {inf['Q_achieved']:.5g} ({100 * inf['Q_achieved_rel']:.2f} % of requested) | 9000 |",
+        f"| φ1, φ2, φ3 (°) | {p['phi1']:.2f}, {p['phi2']:.2f}, {p['phi3']:.2f} | 59 ± 1 (three estimators within 1°) |",
+        f"| φ from the free surface's slope (°) | {p['from_surface']:.2f} ± {p['from_surface_err']:.2f} | |",
+        f"| h (d), h/W | {fl['h_mean_d']:.2f}, {fl['h_over_W']:.2f} | |",
+        f"| h along x, largest deviation | {100 * fl['h_max_rel_dev']:.0f} % | uniform (Fig. 5.16) |",
+        f"| grains in the channel, steady | {r['N_steady']:.0f} | rises then saturates (Fig. 5.15) |",
+    ]
+    if fit:
+        lines += [
+            f"| BCRE fit: A∞ (d²), τ (s), γ (1/s) | {fit['A_inf_m2'] / d**2:.4g} ± {fit['A_inf_err_m2'] / d**2:.2g}, "
+            f"{fit['tau_s']:.3g} ± {fit['tau_err_s']:.2g}, {fit['gamma_per_s']:.3g} | A_t = A∞(1 − e^(−t/τ)) (§5.3) |",
+            f"| BCRE fit rms residual | {100 * fit['residual_rms_rel']:.1f} % of A∞ | |",
+            f"| BCRE angle θ + arctan(2A∞/L²) (°) | {fit['phi_bcre']:.2f} | |",
+        ]
+    lines += [
+        f"| periodic cell at φ = {per['phi']:g}°: Q_per (grains/s) | {per['Q_per']:.5g} (h = {per['h_d']:.2f} d) | 9400 at 59° |",
+        f"| Q_per/Q | {res['Q_per_over_Q']:.3f} | 9400/9000 = {9400 / 9000:.3f} |",
+    ]
+    if rel:
+        lines.append(f"| relaxation: grains left {rel['t_after_s']:.2g} s after the inflow stops | "
+                     f"{100 * rel['fraction_left']:.0f} % | the heap erodes and empties (Fig. 5.7) |")
+    lines += ["", f"Source: {th['source']}.", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
