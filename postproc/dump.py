@@ -41,21 +41,24 @@ out of order, a file ending inside a frame, a changing column set) raises
 byte offset in a binary dump).
 
 How the text is parsed fast (issue 7). The header lines are few and read one by one.
-The atom block of a frame is located as bytes (the ``natoms``-th newline after the
-``ITEM: ATOMS`` line, found with ``bytes.find``/``count``) and handed whole to a CSV
-parser with one space as the separator and every column float64. Measured on one
-60 000-atom, 12-column block (6 MB of ``%g`` text, this 2-core machine, best of 8):
-``np.loadtxt`` 110 MB/s, ``np.fromstring(sep=" ")`` 100 MB/s (whitespace-agnostic but
-it cannot tell which line lacks a value), pandas C engine 190 MB/s, pyarrow.csv
-180 MB/s on one thread (270–350 on two), polars 280 MB/s on one thread (330–500 on two).
-polars is used when installed, then pyarrow, then ``np.loadtxt``
-(:data:`TEXT_PARSERS`; ``GRANFLOW_DUMP_PARSER`` forces one). The CSV parsers check the
-field count of every line and the type of every field; LIGGGHTS's trailing space (seen
-on the first atom line) is read as one more, empty, field that must stay empty on every
-line. Whatever the fast parser refuses (a short line, padding with several spaces, a
-word, a tab) goes to the line-by-line path, which either reads it (whitespace runs) or
-raises the DumpError naming the first bad line, so the results and the errors are those
-of the line-by-line reader.
+The atom block of a frame is located as bytes in the read buffer (up to the next
+``ITEM:`` line, found with ``bytes.find``) and parsed whole, in place. Candidates
+measured on one 60 000-atom, 12-column block (6 MB of ``%g`` text, this 2-core machine
+with other work on it, best of 8-12, MB/s): ``np.loadtxt`` 110, ``np.fromstring(sep=" ")``
+100 (whitespace-agnostic, but it cannot tell which line lacks a value), pandas C engine
+190, pyarrow.csv 180 on one thread, polars 160-280 on one thread (330-500 on two), and
+the small compiled kernel of :mod:`dump_kernel` 260-300 on one thread. None of the
+libraries reaches twice OVITO's speed (its C++ parser uses every core), and each builds a
+DataFrame we then take apart, so the kernel is used where a C compiler is found (built
+once into the user's cache), then polars, pyarrow, ``np.loadtxt`` (:data:`TEXT_PARSERS`;
+``GRANFLOW_DUMP_PARSER`` forces one). The kernel splits on whitespace runs, checks the
+value count of every line, converts exactly (the tests compare it with ``float()``) and
+writes each column contiguously; it splits a block among threads. The CSV libraries use
+one space as the separator and check the field count of every line; LIGGGHTS's trailing
+space (seen on the first atom line) is one more, empty, field that must stay empty.
+Whatever a fast parser refuses (a short line, a word, a blank line) goes to the
+line-by-line path, which either reads it (whitespace runs) or raises the DumpError naming
+the first bad line, so the results and the errors are those of the line-by-line reader.
 
 Binary dumps hold the doubles themselves (``np.frombuffer``, one transposed copy to give
 contiguous columns: ~1.5 GB/s). LAMMPS writes them for ``dump custom`` when the file name
@@ -803,8 +806,48 @@ class _BinaryParser:
 # --------------------------------------------------------------------------------------
 
 
+class _Gunzip:
+    """``gzip -dc PATH`` as a read-only stream: the decompression runs in another process,
+    beside the parsing (about twice the throughput of the gzip module on 2 cores)."""
+
+    def __init__(self, path: str, exe: str) -> None:
+        import subprocess
+
+        self.proc = subprocess.Popen([exe, "-dc", "--", path], stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+
+    def readinto(self, b) -> int:
+        n = self.proc.stdout.readinto(b)
+        if not n and self.proc.wait() != 0:
+            why = self.proc.stderr.read().decode(errors="replace").strip().splitlines()
+            raise OSError(why[-1] if why else f"gzip exited with {self.proc.returncode}")
+        return n
+
+    def read(self, n: int = -1) -> bytes:  # pragma: no cover - the readers use readinto
+        buf = bytearray(n if n >= 0 else 1 << 24)
+        return bytes(buf[: self.readinto(buf)])
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        self.proc.stdout.close()
+        self.proc.stderr.close()
+
+    def __enter__(self) -> "_Gunzip":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def _open(path: str, fmt: str) -> IO[bytes]:
-    return gzip.open(path, "rb") if fmt == "gzip" else open(path, "rb")
+    if fmt != "gzip":
+        return open(path, "rb")
+    import shutil
+
+    exe = shutil.which("gzip")
+    return _Gunzip(path, exe) if exe else gzip.open(path, "rb")
 
 
 def _parser(path: str, fh: IO[bytes], fmt: str, parse_atoms: bool,

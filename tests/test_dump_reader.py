@@ -891,3 +891,23 @@ def test_without_a_compiler_the_reader_falls_back(tmp_path):
     assert out.returncode == 0, out.stderr
     none, parser = out.stdout.split()
     assert none == "True" and parser == dump_mod.available_parsers()[1]
+
+
+@pytest.mark.parametrize("gzip_on_path", [True, False])
+def test_gzip_by_pipe_or_module(tmp_path, monkeypatch, gzip_on_path):
+    """gzip -dc in a second process when gzip is on PATH, else Python's gzip module:
+    the same frames, and a cut stream is a DumpError either way."""
+    if not gzip_on_path:
+        monkeypatch.setenv("PATH", str(tmp_path))  # no gzip executable there
+    elif shutil.which("gzip") is None:
+        pytest.skip("no gzip executable")
+    text, tables = three_frames("liggghts", n=400)
+    path = write(tmp_path / "d.gz", text, compress=True)
+    frames = read_frames(path)
+    assert [f.timestep for f in frames] == [0, 50, 100]
+    assert_matches(frames[2], tables[2])
+    raw = path.read_bytes()
+    cut = tmp_path / "cut.gz"
+    cut.write_bytes(raw[: len(raw) * 2 // 3])
+    with pytest.raises(DumpError, match="cut.gz"):
+        read_frames(cut)
