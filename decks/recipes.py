@@ -401,7 +401,11 @@ def ssh_open(p: Params) -> dict[str, Any]:
     }
     dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / 50) / dt))
     series_every = max(1, round(p.values.get("series_dt", p["t_end"] / 1000) / dt))
+    # Restart steps on series samples: a resumed run's outflow count (which LAMMPS's fix
+    # evaporate starts again from zero) is carried over exactly (postproc.series).
+    restart_every = -(-p.values.get("restart_every", 0) // series_every) * series_every
     return {
+        "restart_every": restart_every,
         "materials": ("grain", "grain", "wall", "base"),  # flow, base grains, walls, floor
         "wall": True,
         "rough": rough,

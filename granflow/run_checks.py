@@ -21,15 +21,22 @@ Q_TOLERANCE = 0.05
 
 def inflow_rate(time: np.ndarray, n_in: np.ndarray, t_stop: float) -> float:
     """Achieved inflow rate (grains/s): least-squares slope of the cumulative count of
-    inserted grains n_in(t) = N_channel(t) + n_out(t) over the samples with t ≤ t_stop."""
+    inserted grains n_in(t) over the samples with t ≤ t_stop."""
     keep = time <= t_stop * (1 + 1e-9)
     if keep.sum() < 2:
         raise ValueError("fewer than two time-series samples while the inflow runs")
     return float(np.polyfit(time[keep], n_in[keep], 1)[0])
 
 
-def check_inflow(run_dir: Path, rec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
-    """Problems (empty when fine) and the measured figures for ``run.json``."""
+def check_inflow(run_dir: Path, rec: dict[str, Any], since_step: int | None = None
+                 ) -> tuple[list[str], dict[str, Any]]:
+    """Problems (empty when fine) and the measured figures for ``run.json``.
+
+    n_in(t) is the count of inserted grains (the largest atom id less the base grains).
+    Grains unaccounted for, Δn_in − ΔN_channel − Δn_removed over the samples after
+    ``since_step`` (the restart step of a resumed run: the engine's removal counter may have
+    started again from zero there), left the box elsewhere than through the outlet.
+    """
     from granflow.postproc.series import SeriesError, read_series
 
     values, derived = rec["values"], rec["derived"]
@@ -37,7 +44,7 @@ def check_inflow(run_dir: Path, rec: dict[str, Any]) -> tuple[list[str], dict[st
         s = read_series(run_dir, derived["dt"])
     except SeriesError as exc:
         return [f"inflow: cannot measure the achieved rate: {exc}"], {}
-    n_in = s["n_channel"] + s["n_out"]
+    n_in = np.maximum(s["n_in"], 0)  # the step-0 sample of an empty smooth channel
     t_stop = min(values.get("t_inflow", np.inf), float(s.time[-1]))
     q = values["Q"]
     tol = values.get("q_tolerance", Q_TOLERANCE)
@@ -45,21 +52,32 @@ def check_inflow(run_dir: Path, rec: dict[str, Any]) -> tuple[list[str], dict[st
         achieved = inflow_rate(s.time, n_in, t_stop)
     except ValueError as exc:
         return [f"inflow: cannot measure the achieved rate: {exc}"], {}
+    k = 0 if since_step is None else int(np.searchsorted(s.step, since_step, side="right"))
+    k = min(k, s.step.size - 1)
+    n_ch, removed = s["n_channel"], s["n_removed"]
+    unaccounted = int((n_in[-1] - n_in[k]) - (n_ch[-1] - n_ch[k]) - (removed[-1] - removed[k]))
     figures = {"Q_requested": q, "Q_achieved": achieved, "shortfall": 1 - achieved / q,
-               "q_tolerance": tol, "n_inserted": int(n_in[-1]), "n_out": int(s["n_out"][-1])}
+               "q_tolerance": tol, "n_inserted": int(n_in[-1]), "n_removed": int(s["n_removed"][-1]),
+               "n_unaccounted": unaccounted}
+    problems = []
     if achieved < (1 - tol) * q:
-        return [f"inflow: achieved Q = {achieved:.4g} grains/s is {100 * (1 - achieved / q):.1f} % "
-                f"below the requested Q = {q:.4g} (q_tolerance = {tol:g}): the jet is congested "
-                "(raise v_jet or jet_length, lower Q) or grains left the box"], figures
-    return [], figures
+        problems.append(
+            f"inflow: achieved Q = {achieved:.4g} grains/s is {100 * (1 - achieved / q):.1f} % below "
+            f"the requested Q = {q:.4g} (q_tolerance = {tol:g}): the jet is congested (a pile "
+            "reaching it: raise jet_height, v_jet or jet_length, or lower Q)")
+    if unaccounted > 0:
+        problems.append(f"outflow: {unaccounted} grains left the box elsewhere than through the outlet")
+    return problems, figures
 
 
-#: experiment name -> check(run_dir, params record) -> (problems, figures for run.json)
-CHECKS: dict[str, Callable[[Path, dict[str, Any]], tuple[list[str], dict[str, Any]]]] = {
+#: experiment name -> check(run_dir, params record, restart step or None) -> (problems,
+#: figures for run.json)
+CHECKS: dict[str, Callable[..., tuple[list[str], dict[str, Any]]]] = {
     "ssh-open": check_inflow,
 }
 
 
-def run_checks(run_dir: Path, rec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
+def run_checks(run_dir: Path, rec: dict[str, Any], since_step: int | None = None
+               ) -> tuple[list[str], dict[str, Any]]:
     check = CHECKS.get(rec["experiment"])
-    return check(run_dir, rec) if check else ([], {})
+    return check(run_dir, rec, since_step) if check else ([], {})

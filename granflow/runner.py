@@ -255,7 +255,7 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
         if follow.last_step is None or follow.last_step < steps:
             problems.append(f"run stopped at step {follow.last_step} of {steps}")
         if not problems:  # the engine finished: did it do what the parameters asked?
-            found, figures = run_checks(run_dir, rec)
+            found, figures = run_checks(run_dir, rec, resumed_from)
             problems += found
             if figures:
                 record["checks"] = figures

@@ -2,7 +2,8 @@
 
 Columns: TimeStep, then the experiment's: c_ke (translational kinetic energy of the flowing
 grains, J), c_erot (rotational, J), c_vxsum (Σ v_x, m/s); the open channel's v_n_channel
-(grains in the channel) and v_n_out (grains removed at the outlet, cumulative). Columns are
+(grains in the channel), v_n_in (grains inserted so far, from the largest atom id) and
+v_n_removed (the engine's count of grains removed at the outlet). Columns are
 named without the ``c_``/``v_`` prefix. A resumed run writes
 ``series.<restart step>.dat``; :func:`read_series` joins the pieces, the later piece
 winning where they overlap.
@@ -58,6 +59,25 @@ def _short(column: str) -> str:
     return column
 
 
+#: Cumulative counters (deck names): LAMMPS ``fix evaporate`` does not keep its count in
+#: restart files, so a resumed run counts again from zero.
+CUMULATIVE = ("v_n_removed",)
+
+
+def _carry_counters(before: np.ndarray, after: np.ndarray, restart_step: int,
+                    names: list[str]) -> np.ndarray:
+    """``after`` with each cumulative column offset by its value at ``restart_step`` in
+    ``before`` (exact when a sample falls on that step, interpolated otherwise), where the
+    counter was restarted (its first value below that one)."""
+    after = after.copy()
+    for j, name in enumerate(names):
+        if name in CUMULATIVE and before.size:
+            at_restart = float(np.interp(restart_step, before[:, 0], before[:, j]))
+            if after[0, j] < at_restart:
+                after[:, j] += at_restart
+    return after
+
+
 def read_series(run_dir: str | Path, dt: float) -> Series:
     """The run's time series, pieces of resumed runs joined in step order."""
     run_dir = Path(run_dir)
@@ -73,14 +93,18 @@ def read_series(run_dir: str | Path, dt: float) -> Series:
         elif n != names:
             raise SeriesError(f"{path}: columns {n} differ from {names}")
         if data.size:
-            pieces.append(data)
+            restart = int(path.name.split(".")[1]) if path.name.count(".") == 2 else 0
+            pieces.append((restart, data))
     if not pieces:
         raise SeriesError(f"{run_dir}: the time series is empty")
-    # A later piece restarts at its restart step: drop earlier rows from that step on.
+    # A later piece restarts at its restart step: drop earlier rows from that step on, and
+    # carry cumulative counters over when the engine restarted them from zero.
     kept = []
-    for i, data in enumerate(pieces):
+    for i, (_, data) in enumerate(pieces):
+        if i > 0:
+            data = _carry_counters(kept[-1], data, pieces[i][0], names)
         if i + 1 < len(pieces):
-            data = data[data[:, 0] < pieces[i + 1][0, 0]]
+            data = data[data[:, 0] < pieces[i + 1][1][0, 0]]
         kept.append(data)
     table = np.concatenate(kept)
     step = table[:, 0].astype(np.int64)

@@ -1,10 +1,11 @@
 """Analysis of one open-channel SSH run (thesis §5.2.1, §5.3): from the run to numbers.
 
-``analyze_run(run_dir)`` reads the run's time series (grains in the channel N(t), grains
-removed at the outlet n_out(t), both every ``series_dt``) and its dump frames, and returns
+``analyze_run(run_dir)`` reads the run's time series (grains in the channel N(t) and grains
+inserted n_in(t), every ``series_dt``; n_out = n_in − N left through the outlet) and its
+dump frames, and returns
 an :class:`OpenAnalysis`:
 
-- inflow: the achieved rate Q_in (slope of n_in = N + n_out) against the requested Q,
+- inflow: the achieved rate Q_in (slope of the inserted count n_in) against the requested Q,
   Q_in(t), Q_out(t) and Q_SSH = Q_in − Q_out (Fig. 5.28);
 - the front's arrival at the outlet, and the steady state: the window where N(t) is a
   plateau (:func:`steady.steady_window`);
@@ -106,8 +107,9 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
 
     # Time series: inflow, outflow, grains in the channel.
     s = read_series(run_dir, dt)
-    t, n_channel, n_out = s.time, s["n_channel"], s["n_out"]
-    n_in = n_channel + n_out
+    t, n_channel = s.time, s["n_channel"]
+    n_in = np.maximum(s["n_in"], 0)  # inserted so far (the step-0 sample of an empty channel: 0)
+    n_out = n_in - n_channel  # left through the outlet (the runner checked that no other way)
     t_stop = min(v.get("t_inflow", math.inf), float(t[-1]))
     q_in = inflow_rate(t, n_in, t_stop)
     rates = channel.net_inflow(t, n_in, n_out)

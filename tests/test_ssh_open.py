@@ -142,3 +142,32 @@ def test_engines_agree_on_the_heap(tmp_path_factory):
     assert abs(a["phi"]["phi1"] - b["phi"]["phi1"]) < 3.0
     assert b["N_steady"] == pytest.approx(a["N_steady"], rel=0.10)
     assert b["flowing_layer"]["h_mean_d"] == pytest.approx(a["flowing_layer"]["h_mean_d"], rel=0.25)
+
+
+@pytest.mark.parametrize("engine", ENGINE_PARAMS)
+def test_interrupted_run_resumes_with_exact_counts(tmp_path, engine):
+    # The engines keep neither the inserted nor the removed count in their restart files;
+    # the inserted count comes from atom ids and the removal counter is carried over, so a
+    # resumed run still inserts exactly Q t_end grains and loses none.
+    import signal
+    import subprocess
+    import time
+
+    from conftest import granflow_exe
+
+    p = params.resolve("ssh-open", {**SMALL, "t_end": 0.5, "restart_every": 20000}, engine=engine)
+    out = templater.write_run_dir(p, engine, tmp_path / "run")
+    proc = subprocess.Popen([granflow_exe(), "run", "-q", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not list((out / "restart").glob("restart.*")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    if json.loads((out / "run.json").read_text())["state"] == "completed":
+        pytest.skip("the run finished before it could be interrupted")
+    assert granflow("run", "-q", "--resume", str(out)).returncode == 0
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["state"] == "completed" and rec["resumed_from_step"] > 0
+    assert rec["checks"]["n_inserted"] == round(SMALL["Q"] * 0.5)
+    assert rec["checks"]["n_unaccounted"] == 0
