@@ -100,6 +100,8 @@ def avalanche(run_dir: Path) -> dict[str, float]:
     return {"alpha": r["alpha"], "beta": r["beta"], "tan_phi": r["tan_phi"],
             "v_mean_max_m_per_s": r["v_mean_max_m_per_s"], "L_max_d": r["L_max_d"],
             "H_max_d": r["H_max_d"], "L_cm_d": r["L_cm_d"], "H_cm_d": r["H_cm_d"],
+            "alpha_q99": r["alpha_q99"], "L_q99_d": r["L_q99_d"],
+            "L_max_is_lower_bound": float(r["L_max_is_lower_bound"]),
             "stop_t_s": r["stop"]["t_s"], "stopped": float(r["stop"]["criterion_met"]),
             "all_accounted_for": float(r["counts"]["all_accounted_for"])}
 
@@ -110,7 +112,7 @@ def runout_trends(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
     n = [float(r["N"]) for r in rows]
     return {k: runout.trend_vs_n(n, [float(r[k]) for r in rows])
-            for k in ("alpha", "beta", "v_mean_max_m_per_s", "L_max_d")}
+            for k in ("alpha", "beta", "v_mean_max_m_per_s", "L_max_d", "alpha_q99")}
 
 
 ANALYZERS["avalanche"] = avalanche

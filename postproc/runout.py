@@ -11,6 +11,8 @@ Pure functions (numpy in, numbers / frozen dataclasses out):
   β = H/L of the centre of mass, H = y_cm,initial − y_cm,final, L = x_cm,final − x_cm,initial;
 * :func:`mean_speed_max` — ⟨v⟩_max, the largest value over time of the mean speed per grain
   ⟨|v|⟩(t) (§7.4.3, fig. 7.18);
+* :func:`deposit_front` — the 99th percentile of the final x, the deposit's front without
+  the strays that roll on (our addition), giving α_q99;
 * :func:`below_base`, :func:`at_end` — the grain counts that say whether every grain is
   accounted for (none fell through the base, none is held by the far wall);
 * :func:`trend_vs_n` — the slope of a quantity against ln N (the thesis gives trends only).
@@ -37,13 +39,16 @@ from .errors import AnalysisError, load_finished_run
 from .series import read_series
 
 __all__ = [
-    "Runout", "runout_ratios", "mean_speed_max", "below_base", "at_end", "trend_vs_n",
+    "Runout", "runout_ratios", "mean_speed_max", "deposit_front", "below_base", "at_end", "trend_vs_n",
     "RunoutAnalysis", "analyze_run", "write_analysis", "summary", "write_report",
     "AnalysisError",
 ]
 
 ANALYSIS_DIR = "analysis"
 EXPERIMENT = "avalanche"
+#: Quantile of the final x taken as the deposit's front for α_q (our addition: L_max is set
+#: by single grains that roll on over the rough plane, and by the plane's end if they reach it).
+DEPOSIT_QUANTILE = 0.99
 
 
 @dataclass(frozen=True)
@@ -127,6 +132,15 @@ def at_end(x, x_end: float, d: float) -> int:
     return int(np.count_nonzero(np.asarray(x) > x_end - 1.5 * d))
 
 
+def deposit_front(x1, quantile: float = DEPOSIT_QUANTILE) -> float:
+    """The deposit's front without its strays: the ``quantile`` of the final x (the most
+    downstream grain is the 1.0 quantile, L_max's end)."""
+    x1 = np.asarray(x1, dtype=float)
+    if x1.size == 0 or not 0 < quantile <= 1:
+        raise ValueError("x1 must be non-empty and 0 < quantile <= 1")
+    return float(np.quantile(x1, quantile))
+
+
 def trend_vs_n(n, values) -> dict[str, float]:
     """Least-squares slope and intercept of ``values`` against ln N (for "decreases with N")."""
     ln = np.log(np.asarray(n, dtype=float))
@@ -169,11 +183,13 @@ def analyze_run(run_dir: str | Path) -> RunoutAnalysis:
     x_end = H / math.tan(math.radians(phi)) + L
     first = last = None
     frames = 0
+    x_reach = -math.inf  # the most downstream centre over the whole run
     for f in iter_frames(run_dir / rec["run"]["dump_file"]):
         if first is None:
             first = f
         last = f
         frames += 1
+        x_reach = max(x_reach, float(f["x"].max()))
     if first is None or frames < 2:
         raise AnalysisError(f"{run_dir}: {frames} dump frame(s); the runout needs the first and the last")
     o0, o1 = np.argsort(first["id"]), np.argsort(last["id"])
@@ -198,6 +214,11 @@ def analyze_run(run_dir: str | Path) -> RunoutAnalysis:
     stopped = bool(v_rms[-1] < v["v_stop"])
     fell = below_base(x1, y1, H, phi, d)
     held = at_end(x1, x_end, d)
+    # A grain whose centre came within d of the plane's end touched the far wall (at
+    # x_end + d/2) and may have bounced back: L_max is then a lower bound.
+    touched = x_reach >= x_end - d
+    x_q = deposit_front(x1)
+    l_q = x_q - r.x_upstream_initial
     tan_phi = math.tan(math.radians(phi))
     record: dict[str, Any] = {
         "experiment": rec["experiment"],
@@ -220,7 +241,10 @@ def analyze_run(run_dir: str | Path) -> RunoutAnalysis:
                           f"{v['t_end']:g} s")},
         "alpha": r.alpha, "beta": r.beta, "tan_phi": tan_phi,
         "H_max_d": r.H_max / d, "L_max_d": r.L_max / d, "H_cm_d": r.H_cm / d, "L_cm_d": r.L_cm / d,
-        "L_max_m": r.L_max, "L_max_is_lower_bound": held > 0,
+        "L_max_m": r.L_max, "L_max_is_lower_bound": bool(held > 0 or touched),
+        "x_reach_d": x_reach / d, "x_end_d": x_end / d,
+        f"alpha_q{DEPOSIT_QUANTILE * 100:.0f}": r.H_max / l_q if l_q > 0 else math.nan,
+        f"L_q{DEPOSIT_QUANTILE * 100:.0f}_d": l_q / d,
         "v_mean_max_m_per_s": vmax, "t_v_mean_max_s": t_vmax,
         "v_free_fall_m_per_s": math.sqrt(2 * g * (r.cm_initial[1])),
         "cm_initial_d": [c / d for c in r.cm_initial], "cm_final_d": [c / d for c in r.cm_final],
@@ -232,6 +256,10 @@ def analyze_run(run_dir: str | Path) -> RunoutAnalysis:
                      "most downstream final centre minus the most upstream initial one (§7.4.2)",
             "beta": "H/L of the mass-weighted centre of mass, initial to final (§7.4.2)",
             "v_mean_max": "max over series samples of <|v|> per grain (§7.4.3, fig. 7.18)",
+            "alpha_q99": "H_max / (99th percentile of the final x minus the most upstream "
+                         "initial x): alpha without the 1 % farthest strays (ours)",
+            "L_max_is_lower_bound": "a grain came within d of the plane's end (the far wall) "
+                                    "during the run, or rests there",
         },
         "units": {"lengths": "d unless the key says otherwise", "speeds": "m/s", "t": "s"},
     }
@@ -258,11 +286,12 @@ def summary(a: RunoutAnalysis) -> str:
     """A few lines for the command line."""
     r = a.record
     c, st = r["counts"], r["stop"]
-    bound = " (lower bound: grains at the far wall)" if r["L_max_is_lower_bound"] else ""
+    bound = " (lower bound: a grain reached the far wall)" if r["L_max_is_lower_bound"] else ""
     return "\n".join([
         f"N = {r['N']}: alpha = {r['alpha']:.3f}, beta = {r['beta']:.3f} (tan phi = "
         f"{r['tan_phi']:.3f}), <v>_max = {r['v_mean_max_m_per_s']:.3g} m/s, "
-        f"L_max = {r['L_max_d']:.0f} d{bound}",
+        f"L_max = {r['L_max_d']:.0f} d{bound}; without the 1 % farthest grains: "
+        f"alpha = {r['alpha_q99']:.3f}, L = {r['L_q99_d']:.0f} d",
         f"  stopped at t = {st['t_s']:.3g} s ({'v_rms < v_stop' if st['criterion_met'] else 't_end reached'}); "
         f"grains: {c['final']}/{c['initial']}, below base {c['below_base']}, at far wall {c['at_far_wall']}",
     ])
@@ -312,7 +341,7 @@ def _figures(a: RunoutAnalysis, out: Path) -> list[Path]:
 
 
 REPORT_COLUMNS = ("N", "alpha", "beta", "v_mean_max_m_per_s", "L_max_d", "H_max_d", "L_cm_d",
-                  "stop_t_s", "all_accounted_for")
+                  "stop_t_s", "all_accounted_for", "alpha_q99", "L_q99_d", "L_max_is_lower_bound")
 
 
 def report_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -320,7 +349,9 @@ def report_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = [{"N": r["N"], "alpha": r["alpha"], "beta": r["beta"],
              "v_mean_max_m_per_s": r["v_mean_max_m_per_s"], "L_max_d": r["L_max_d"],
              "H_max_d": r["H_max_d"], "L_cm_d": r["L_cm_d"], "stop_t_s": r["stop"]["t_s"],
-             "all_accounted_for": float(r["counts"]["all_accounted_for"])} for r in records]
+             "all_accounted_for": float(r["counts"]["all_accounted_for"]),
+             "alpha_q99": r["alpha_q99"], "L_q99_d": r["L_q99_d"],
+             "L_max_is_lower_bound": float(r["L_max_is_lower_bound"])} for r in records]
     return sorted(rows, key=lambda row: row["N"])
 
 
@@ -337,7 +368,7 @@ def write_report(run_dirs: Sequence[str | Path], out: str | Path) -> dict[str, A
     rows = report_rows(records)
     cols = {k: np.array([row[k] for row in rows], dtype=float) for k in REPORT_COLUMNS}
     trends = {k: trend_vs_n(cols["N"], cols[k])
-              for k in ("alpha", "beta", "v_mean_max_m_per_s", "L_max_d")}
+              for k in ("alpha", "beta", "v_mean_max_m_per_s", "L_max_d", "alpha_q99", "L_q99_d")}
     atomic_write_text(out / "runout.csv", columns_csv(cols))
     atomic_write_text(out / "runout.json", json.dumps(
         {"rows": rows, "trends_vs_ln_N": trends, "runs": [str(r) for r in run_dirs]},
@@ -357,6 +388,7 @@ def _report_figure(cols: dict[str, np.ndarray], records: Sequence[dict[str, Any]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.5))
     ax.semilogx(cols["N"], cols["alpha"], "o-", label="α = H_max/L_max")
     ax.semilogx(cols["N"], cols["beta"], "s-", label="β = H/L (centre of mass)")
+    ax.semilogx(cols["N"], cols["alpha_q99"], "^:", label="α without the 1 % farthest grains")
     ax.set_xlabel("N")
     ax.set_ylabel("aspect ratio")
     ax.legend(fontsize=8)

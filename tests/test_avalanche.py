@@ -65,7 +65,9 @@ def test_alpha_and_beta_lie_between_zero_and_the_slope(runs):
     """0 < β ≤ tan φ: energy balance m g H = W_friction; for a sliding block the friction
     work is μ_eff m g × (horizontal distance) along any path, so β = μ_eff, and a mass that
     slides off the slope from rest needs μ_eff < tan φ. The same bound holds for α here
-    (H_max exceeds H only by the block's upper half, L_max exceeds L by the deposit's spread).
+    (H_max exceeds H only by the block's upper half, L_max exceeds L by the deposit's spread);
+    a stray stopped by the far wall only shortens L_max, which makes α larger, so the bound
+    is the stricter.
     β > α, not the reverse: L_max − L (the spread of the deposit downstream of its centre of
     mass, hundreds of d for a 300-grain avalanche on e_n = 0.9 grains, plus the block's
     half-width upstream) is far larger than H_max − H (the block's upper half, ≈ 9 d, plus
@@ -79,7 +81,11 @@ def test_alpha_and_beta_lie_between_zero_and_the_slope(runs):
     assert r["alpha"] < r["beta"], (r["alpha"], r["beta"])
     # The centre of mass travels beyond the slope's foot (100 d) onto the plane.
     assert r["cm_final_d"][0] > 100 and r["cm_final_d"][1] < 5, r["cm_final_d"]
-    assert r["L_max_d"] > r["L_cm_d"] > 0 and not r["L_max_is_lower_bound"]
+    assert r["L_max_d"] > r["L_cm_d"] > 0
+    # Without the 1 % farthest strays the front is nearer: α ≤ α_q99, within the same bound.
+    assert r["alpha"] <= r["alpha_q99"] <= tan_phi, r["alpha_q99"]
+    # A stray that touched the far wall (x_end + d/2) is reported: L_max is then a lower bound.
+    assert r["L_max_is_lower_bound"] == (r["x_reach_d"] >= r["x_end_d"] - 1.0)
 
 
 def test_the_maximum_time_ends_a_run_that_has_not_stopped(runs):
@@ -197,6 +203,14 @@ def test_mean_speed_max_and_counts():
     assert R.base_height(x, 100.0, 45.0) == pytest.approx([100.0, 50.0, 0.0, 0.0])
     assert R.below_base(x, y, 100.0, 45.0, 1.0) == 1  # 49 < 50 − 0.5
     assert R.at_end(x, 400.0, 1.0) == 1
+
+
+def test_deposit_front_is_the_quantile():
+    x = np.arange(101.0)
+    assert R.deposit_front(x) == pytest.approx(99.0)
+    assert R.deposit_front(x, 1.0) == 100.0
+    with pytest.raises(ValueError):
+        R.deposit_front(x, 0.0)
 
 
 def test_trend_vs_ln_n_is_exact_on_a_log_law():
