@@ -398,6 +398,9 @@ def _report_figure(cols: dict[str, np.ndarray], records: Sequence[dict[str, Any]
     b2 = bx.twinx()
     b2.semilogx(cols["N"], cols["v_mean_max_m_per_s"], "s--", color="tab:purple")
     b2.set_ylabel("⟨v⟩_max (m/s)", color="tab:purple")
+    for axis in (ax, bx):  # label the N values only (log-axis minor labels collide)
+        axis.minorticks_off()
+        axis.set_xticks(cols["N"], [f"{n:.0f}" for n in cols["N"]])
     if records:
         r, v = records[0], records[0]["parameters"]
         fig.suptitle(f"{r['engine']}: H = {v['drop_height'] / v['d']:.0f}d, φ = {v['phi']:g}°, "
