@@ -154,6 +154,7 @@ def test_start_block_sits_above_the_slope_without_overlaps():
     ({"phi": 90.0}, "phi must be < 90"),
     ({"v_stop": 0.0}, "v_stop must be > 0"),
     ({"drop_height": "0d"}, "drop_height must be > 0"),
+    ({"restart_every": 1000}, "cannot resume"),
 ])
 def test_bad_parameters_are_refused(override, match, tmp_path):
     with pytest.raises(P.ParameterError, match=match):

@@ -141,6 +141,7 @@ def test_inflow_is_the_plug_flux():
     ({"v0": 0.0}, "v0 must be > 0"),
     ({"front_frac": 1.0}, "front_frac must be < 1"),
     ({"dt": 4e-5}, "smallest pair"),
+    ({"restart_every": 1000}, "cannot resume"),
 ])
 def test_bad_parameters_are_refused(override, match, tmp_path):
     with pytest.raises(P.ParameterError, match=match):
