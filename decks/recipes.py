@@ -483,6 +483,13 @@ def _nested_every(p: Params, dt: float, key: str, default_t: float, unit: int) -
     return max(1, round(p.values.get(key, default_t) / dt / unit)) * unit
 
 
+def _no_restart(p: Params, why: str) -> None:
+    """Refuse ``restart_every`` > 0 for a deck that cannot resume (``why``)."""
+    if p.values.get("restart_every", 0) > 0:
+        raise ParameterError(f"restart_every = {p.values['restart_every']}: experiment "
+                             f"{p.experiment.name} cannot resume ({why}); leave it 0")
+
+
 #: Avalanche start lattice: clearance between the lowest grains and the slope's grain
 #: line, in lattice spacings (beyond the base grains' radius).
 AVALANCHE_CLEARANCE = 1.0
@@ -510,6 +517,7 @@ def avalanche(p: Params) -> dict[str, Any]:
     """
     import numpy as np
 
+    _no_restart(p, "its deck runs in stop-check chunks; runs are minutes long")
     d, dt, L = p["d"], p["dt"], p["L"]
     H, phi = p["drop_height"], math.radians(p["phi"])
     n = p["N"]
@@ -612,6 +620,7 @@ def supported_open(p: Params) -> dict[str, Any]:
     """
     import numpy as np
 
+    _no_restart(p, "its deck is one chunk per inserted column")
     d, dt, L, h0, v0 = p["d"], p["dt"], p["L"], p["h0"], p["v0"]
     rng = np.random.default_rng(p.values.get("seed", 1))
     k = len(size_classes(d, p.values.get("polydispersity", 0.0), p.values.get("size_classes", 1)))
