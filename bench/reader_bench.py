@@ -187,6 +187,7 @@ def _child(name: str, path: str, procs: int) -> dict[str, Any]:
     if name.startswith("granflow") and dump.text_parser() in ("polars", "pyarrow"):
         __import__(dump.text_parser())  # imported before the clock starts, as for the others
     rss0 = _rss_mb()
+    cpu0 = _cpu_s()
     t0 = time.perf_counter()
     if name.startswith("granflow") and "procs" in name:
         sums = dump.map_frames(_x_sum_of, path, processes=procs)
@@ -218,14 +219,24 @@ def _child(name: str, path: str, procs: int) -> dict[str, Any]:
             x_sum += float(cols[2].sum())
             frames += 1
     seconds = time.perf_counter() - t0
+    cpu = _cpu_s() - cpu0
     import resource
 
     # VmHWM: this process's peak since its exec (ru_maxrss would carry the parent's peak
     # over the exec); the map_frames workers' peak comes from ru_maxrss of the children.
     peak = max(_rss_mb("VmHWM") or 0.0,
                resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
-    return {"seconds": seconds, "frames": frames, "x_sum": x_sum,
+    return {"seconds": seconds, "cpu_s": cpu, "frames": frames, "x_sum": x_sum,
             "rss_start_mb": rss0, "peak_rss_mb": round(peak, 1)}
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process (all threads) and of its finished children (the
+    map_frames workers, the gzip -dc process)."""
+    import resource
+
+    return sum(getattr(resource.getrusage(w), f) for w in
+               (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN) for f in ("ru_utime", "ru_stime"))
 
 
 def _rss_mb(field: str = "VmRSS") -> float | None:
@@ -241,9 +252,14 @@ def _rss_mb(field: str = "VmRSS") -> float | None:
 def run_reader(name: str, path: str, procs: int) -> dict[str, Any]:
     """Time one reader on ``path`` in a fresh process."""
     if name == "cat > /dev/null":
+        import resource
+
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(["cat", path], stdout=subprocess.DEVNULL, check=True)
+        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         return {"seconds": time.perf_counter() - t0, "frames": None, "x_sum": None,
+                "cpu_s": c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime,
                 "rss_start_mb": None, "peak_rss_mb": None}
     out = subprocess.run([sys.executable, __file__, "--child", name, path, str(procs)],
                          capture_output=True, text=True, cwd=ROOT)
@@ -377,6 +393,9 @@ def bench(mb: float, natoms: int, repeat: int, work: Path, procs: int | None = N
             best_other_cores=row["other_process_cores"][ibest],
             best_s=best["seconds"], median_s=statistics.median(r["seconds"] for r in row["runs"]),
             best_mb_s=row["mb"] / best["seconds"],
+            # throughput per CPU-second (all threads and processes of the reader): the
+            # figure that other processes on the cores disturb least
+            mb_per_cpu_s=max(row["mb"] / r["cpu_s"] for r in row["runs"] if r.get("cpu_s")),
             frames_per_s=meta["frames"] / best["seconds"],
             peak_rss_mb=max((r["peak_rss_mb"] or 0) for r in row["runs"]) or None,
             rss_start_mb=best["rss_start_mb"],
@@ -411,7 +430,7 @@ def print_table(res: dict[str, Any], busy_warn: float = 0.3) -> None:
           f"granflow's text parser: {res['text_parser']}; N = {res['procs']}")
     ref = res["readers"].get("OVITO", {}).get("best_mb_s")
     head = (f"{'reader':<26} {'file':<7} {'MB/s':>8} {'frames/s':>9} {'s':>7} {'vs OVITO':>9} "
-            f"{'peak RSS MB':>12} {'same x':>7} {'busy':>5}")
+            f"{'MB/cpu-s':>9} {'vs OVITO':>9} {'peak RSS MB':>12} {'same x':>7} {'busy':>5}")
     print(head)
     print("-" * len(head))
     for name, r in res["readers"].items():
@@ -424,8 +443,13 @@ def print_table(res: dict[str, Any], busy_warn: float = 0.3) -> None:
         same = "" if r["same_values"] is None else ("yes" if r["same_values"] else "NO")
         busy_s = "" if r.get("best_other_cores") is None else f"{r['best_other_cores']:.1f}"
         rss = f"{r['peak_rss_mb']:.0f}" if r.get("peak_rss_mb") else ""
+        cpu_ref = res["readers"].get("OVITO", {}).get("mb_per_cpu_s")
+        vs_cpu = ""
+        if cpu_ref and r.get("mb_per_cpu_s"):  # per frame: MB of this file over OVITO's
+            vs_cpu = f"{r['mb_per_cpu_s'] / r['mb'] / (cpu_ref / res['mb']['text']):.2f}x"
         print(f"{name:<26} {r['file']:<7} {r['best_mb_s']:>8.1f} {r['frames_per_s']:>9.2f} "
-              f"{r['best_s']:>7.2f} {vs:>9} {rss:>12} {same:>7} {busy_s:>5}")
+              f"{r['best_s']:>7.2f} {vs:>9} {r.get('mb_per_cpu_s', 0):>9.0f} {vs_cpu:>9} "
+              f"{rss:>12} {same:>7} {busy_s:>5}")
     b = res["profile_binning"]
     per_frame = {k: res["readers"][k]["best_s"] / res["frames"] for k in
                  ("granflow text", "granflow binary") if "best_s" in res["readers"].get(k, {})}
@@ -439,11 +463,11 @@ def print_table(res: dict[str, Any], busy_warn: float = 0.3) -> None:
 def markdown_table(res: dict[str, Any]) -> str:
     """The reader table as Markdown (for bench/README.md and docs/performance.md)."""
     ovito = res["readers"].get("OVITO", {})
-    out = ["| reader | file | MB/s | frames/s | vs OVITO | peak RSS (MB) | other load (cores) |",
-           "|---|---|---|---|---|---|---|"]
+    out = ["| reader | file | MB/s | frames/s | vs OVITO | MB per CPU-s | vs OVITO (CPU) "
+           "| peak RSS (MB) | other load (cores) |", "|---|---|---|---|---|---|---|---|---|"]
     for name, r in res["readers"].items():
         if "best_s" not in r:
-            out.append(f"| {name} | {r['file']} | skipped: {r.get('skipped')} | | | | |")
+            out.append(f"| {name} | {r['file']} | skipped: {r.get('skipped')} | | | | | | |")
             continue
         vs = ""
         if "frames_per_s" in ovito:
@@ -451,8 +475,13 @@ def markdown_table(res: dict[str, Any]) -> str:
         busy = "" if r.get("best_other_cores") is None else f"{r['best_other_cores']:.1f}"
         rss = f"{r['peak_rss_mb']:.0f}" if r.get("peak_rss_mb") else ""
         label = name.replace("N procs", f"{res['procs']} procs")
+        vs_cpu = ""
+        if ovito.get("mb_per_cpu_s") and r.get("mb_per_cpu_s"):
+            ratio = r["mb_per_cpu_s"] / r["mb"] / (ovito["mb_per_cpu_s"] / res["mb"]["text"])
+            vs_cpu = f"{ratio:.2f}×"
+        cpu = f"{r['mb_per_cpu_s']:.0f}" if r.get("mb_per_cpu_s") else ""
         out.append(f"| {label} | {r['file']} | {r['best_mb_s']:.0f} | {r['frames_per_s']:.1f} | "
-                   f"{vs} | {rss} | {busy} |")
+                   f"{vs} | {cpu} | {vs_cpu} | {rss} | {busy} |")
     return "\n".join(out)
 
 
