@@ -39,6 +39,9 @@ _VERSION = {
     "lammps": re.compile(r"^(LAMMPS \(.*\))"),
     "liggghts": re.compile(r"^(LIGGGHTS \(.*?\))"),
 }
+#: A deck that ends on a criterion of its own (the avalanche: everything stopped) says so
+#: with this line; the run is then complete short of its planned steps.
+_DECK_STOP = re.compile(r"^granflow stop: step (\d+)")
 _ERROR = re.compile(r"ERROR|Lost atoms|Segmentation fault|MPI_ABORT|MPI_Abort|exited on signal")
 
 
@@ -56,6 +59,7 @@ class _Follow:
 
     version: str = ""
     last_step: int | None = None
+    stopped_at: int | None = None  # the deck's own end (``granflow stop: step N``)
     errors: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     tail: deque = field(default_factory=lambda: deque(maxlen=40))
@@ -70,6 +74,9 @@ class _Follow:
             self.errors.append(line.strip())
         elif line.startswith("WARNING") and len(self.warnings) < 50:
             self.warnings.append(line.strip())
+        stop = _DECK_STOP.match(line)
+        if stop:
+            self.stopped_at = int(stop.group(1))
         m = _STEP_LINE.match(line)
         if m:
             self.last_step = int(m.group(1))
@@ -252,7 +259,7 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
     if state == "completed":
         if code != 0:
             problems.append(f"engine exited with status {code}")
-        if follow.last_step is None or follow.last_step < steps:
+        if follow.stopped_at is None and (follow.last_step is None or follow.last_step < steps):
             problems.append(f"run stopped at step {follow.last_step} of {steps}")
         if not problems:  # the engine finished: did it do what the parameters asked?
             found, figures = run_checks(run_dir, rec, resumed_from)
@@ -266,6 +273,7 @@ def run(run_dir: str | Path, *, np: int = 1, resume: bool = False,
         exit_code=code,
         engine_version=follow.version,
         last_step=follow.last_step,
+        stopped_at_step=follow.stopped_at,
         ended=_now(),
         wall_time_s=round(time.monotonic() - t0, 3),
         warnings=follow.warnings,
