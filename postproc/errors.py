@@ -1,4 +1,5 @@
-"""Errors of the analyses, importable without numpy/scipy (the CLI catches them)."""
+"""Errors and preconditions of the analyses, importable without numpy/scipy (the CLI
+catches the errors), and the provenance every analysis record starts with."""
 
 
 class AnalysisError(ValueError):
@@ -19,3 +20,24 @@ def load_finished_run(run_dir, experiment: str) -> tuple[dict, dict]:
         raise AnalysisError(f"{run_dir}: run state is {run.get('state', 'not started')!r}, "
                             "not 'completed'")
     return rec, run
+
+
+#: The run.json fields an analysis record keeps.
+RUN_FIELDS = ("state", "steps", "last_step", "stopped_at_step", "wall_time_s", "np", "started",
+              "ended")
+
+
+def provenance(rec: dict, run: dict) -> dict:
+    """What every analysis record starts with: the experiment, engine and its version,
+    the parameters and seed, the derived values and the run's state and timing."""
+    v = rec["values"]
+    return {
+        "experiment": rec["experiment"],
+        "engine": rec["engine"],
+        "engine_version": run.get("engine_version"),
+        "granflow_version": rec.get("granflow_version"),
+        "parameters": v,
+        "seed": v.get("seed"),
+        "derived": rec["derived"],
+        "run": {k: run.get(k) for k in RUN_FIELDS},
+    }

@@ -38,7 +38,7 @@ from granflow.io import atomic_write_text, columns_csv
 
 from . import supported
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run
+from .errors import AnalysisError, load_finished_run, provenance
 from .series import read_series
 
 __all__ = [
@@ -180,7 +180,6 @@ def analyze_run(run_dir: str | Path, *, frac: float | None = None, bin_d: float 
     edges = np.arange(0.0, L + 1e-9 * d, bin_d * d)
     centres = 0.5 * (edges[1:] + edges[:-1])
     times, xf, maps, natoms = [], [], [], []
-    late_frames: list[Any] = []
     frames = list(iter_frames(run_dir / rec["run"]["dump_file"]))
     if len(frames) < 5:
         raise AnalysisError(f"{run_dir}: {len(frames)} dump frames; the front needs a time series")
@@ -217,13 +216,7 @@ def analyze_run(run_dir: str | Path, *, frac: float | None = None, bin_d: float 
     inserted_total = int(n_in[-1])
     removed_total = int(n_out[-1])
     record: dict[str, Any] = {
-        "experiment": rec["experiment"],
-        "engine": rec["engine"],
-        "engine_version": run.get("engine_version"),
-        "parameters": v,
-        "seed": v.get("seed"),
-        "derived": dv,
-        "run": {k: run.get(k) for k in ("state", "steps", "wall_time_s", "np", "started", "ended")},
+        **provenance(rec, run),
         "regime": regime,
         "front": {
             "detected": motion.t_first is not None,

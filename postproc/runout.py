@@ -35,7 +35,7 @@ import numpy as np
 from granflow.io import atomic_write_text, columns_csv
 
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run
+from .errors import AnalysisError, load_finished_run, provenance
 from .series import read_series
 
 __all__ = [
@@ -221,14 +221,7 @@ def analyze_run(run_dir: str | Path) -> RunoutAnalysis:
     l_q = x_q - r.x_upstream_initial
     tan_phi = math.tan(math.radians(phi))
     record: dict[str, Any] = {
-        "experiment": rec["experiment"],
-        "engine": rec["engine"],
-        "engine_version": run.get("engine_version"),
-        "parameters": v,
-        "seed": v.get("seed"),
-        "derived": dv,
-        "run": {k: run.get(k) for k in ("state", "steps", "last_step", "wall_time_s", "np",
-                                         "started", "ended")},
+        **provenance(rec, run),
         "N": int(n0),
         "counts": {"initial": int(n0), "final": int(n1), "lost": int(n0 - n1),
                    "below_base": fell, "at_far_wall": held,

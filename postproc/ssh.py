@@ -27,7 +27,7 @@ from granflow.io import atomic_write_text, columns_csv
 
 from . import fits, profiles, steady
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run
+from .errors import AnalysisError, load_finished_run, provenance
 from .series import read_series
 
 ANALYSIS_DIR = "analysis"
@@ -178,13 +178,7 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
     slip = np.concatenate(slip) if slip else np.array([])
 
     record = {
-        "experiment": rec["experiment"],
-        "engine": engine,
-        "engine_version": run.get("engine_version"),
-        "parameters": v,
-        "seed": v.get("seed"),
-        "derived": dv,
-        "run": {k: run.get(k) for k in ("state", "steps", "wall_time_s", "np", "started", "ended")},
+        **provenance(rec, run),
         "steady_window": {"t_start_s": t0, "t_end_s": t1, "frames": nf, **steady_info},
         "N": n_grains,
         "flow_rate": {"Q_particles_per_s": q_particles, "Q_kg_per_s": q_particles * m,

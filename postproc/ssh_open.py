@@ -38,7 +38,7 @@ from granflow.run_checks import inflow_rate
 
 from . import channel, profiles, steady
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run
+from .errors import AnalysisError, load_finished_run, provenance
 from .series import read_series
 
 ANALYSIS_DIR = "analysis"
@@ -56,6 +56,9 @@ NU_HEAP_DEFAULT = 0.631
 STEADY_REL_TOL = 0.05
 #: X bins of the surface height field for the traffic waves, in d.
 WAVE_BIN_D = 1.0
+#: A wave speed counts as measured when δH is this coherent along its lines (semblance 1: a
+#: pattern travelling unchanged; uncorrelated noise gives ≈ 1/frames-per-line).
+WAVE_MIN_SEMBLANCE = 0.5
 
 
 @dataclass
@@ -190,19 +193,16 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
         wave_rec.update(v_surf_m_per_s=ws.v_surf, v_up_m_per_s=ws.v_up,
                         semblance_surf=ws.semblance_surf, semblance_up=ws.semblance_up,
                         fastest_resolvable_m_per_s=fastest,
-                        v_surf_resolved=bool(fastest > 1.2 * float(np.nanmax(ax.v_surf))))
+                        v_surf_resolved=bool(fastest > 1.2 * float(np.nanmax(ax.v_surf))),
+                        v_surf_coherent=bool(ws.semblance_surf >= WAVE_MIN_SEMBLANCE),
+                        v_up_coherent=bool(ws.semblance_up >= WAVE_MIN_SEMBLANCE),
+                        min_semblance=WAVE_MIN_SEMBLANCE)
     except ValueError as exc:
         wave_rec["skipped"] = str(exc)
 
     q_out_w = float(rates.Q_out[in_w].mean())
     record = {
-        "experiment": rec["experiment"],
-        "engine": rec["engine"],
-        "engine_version": run.get("engine_version"),
-        "parameters": v,
-        "seed": v.get("seed"),
-        "derived": dv,
-        "run": {k: run.get(k) for k in ("state", "steps", "wall_time_s", "np", "started", "ended")},
+        **provenance(rec, run),
         "inflow": {"Q_requested": q_req, "Q_achieved": q_in, "Q_achieved_rel": q_in / q_req,
                    "Q_out_steady": q_out_w, "Q_out_over_Q_in": q_out_w / q_in,
                    "n_inserted": int(n_in[-1]), "n_out": int(n_out[-1])},

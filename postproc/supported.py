@@ -41,7 +41,7 @@ from granflow.io import atomic_write_text, columns_csv
 from . import profiles
 from .dump import iter_frames
 from .series import read_series
-from .errors import AnalysisError, load_finished_run
+from .errors import AnalysisError, load_finished_run, provenance
 
 __all__ = [
     "NU_C", "DENSE_NU", "STRIP_D", "H_DENSE_D", "PLUG_MIN_D", "PSI6_CUTOFF",
@@ -621,13 +621,7 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
     hc_w = h_c[in_w & np.isfinite(h_c)]
     v0 = v.get("v0")
     record: dict[str, Any] = {
-        "experiment": rec["experiment"],
-        "engine": rec["engine"],
-        "engine_version": run.get("engine_version"),
-        "parameters": v,
-        "seed": v.get("seed"),
-        "derived": dv,
-        "run": {k: run.get(k) for k in ("state", "steps", "wall_time_s", "np", "started", "ended")},
+        **provenance(rec, run),
         "N": n,
         "L_d": L / d,
         "regime": run_regime,
