@@ -6,7 +6,7 @@ ENGINE ?= lammps
 NP     ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help setup engines demo validate validate-both test bench ssh open reproduce-ssh reproduce-open clean
+.PHONY: help setup engines demo validate validate-both test bench ssh open reproduce-ssh reproduce-open reproduce-avalanche clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -54,6 +54,9 @@ open: setup  ## a small open inclined channel on ENGINE (inflow, heap growth, ou
 
 reproduce-open: setup  ## regenerate validation/ssh_open.md (open W = 5d run at Q = 9000/s + its periodic equivalent)
 	$(BIN)/python -m granflow.validation.reproduce_open --work runs/reproduce-open --np 2
+
+reproduce-avalanche: setup  ## regenerate validation/avalanche.md (2D runout alpha, beta vs N, ~10 min)
+	$(BIN)/python -m granflow.validation.reproduce_avalanche --work runs/reproduce-avalanche
 
 reproduce-ssh: setup engines  ## regenerate validation/ssh_periodic.md (thesis periodic runs + SSH sweep, ~30 min)
 	$(BIN)/python -m granflow.validation.reproduce_ssh --work runs/reproduce-ssh

@@ -93,7 +93,7 @@ def bench_box(p: Params) -> dict[str, Any]:
     (``timed_steps``); the benchmark times that last run only, resumed from the restart.
     """
     d, dt, L, W = p["d"], p["dt"], p["L"], p["W"]
-    g, phi = p.values.get("g", 9.81), math.radians(p.values.get("phi", 0.0))
+    phi = math.radians(p.values.get("phi", 0.0))
     nx = max(1, math.floor(L / (BENCH_LATTICE * d) * (1 + 1e-12)))
     a = L / nx
     ny = math.floor(W / a * (1 + 1e-12))

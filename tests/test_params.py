@@ -135,10 +135,16 @@ def test_new_writes_params_and_deck_only_and_refuses_overwrite(tmp_path):
 
 def test_both_engines_get_identical_numbers():
     """The same parameter file yields the same coefficients in both decks."""
-    p = P.resolve("binary-collision", {"partner": "wall", "mu_wall": 0.3})
+    # pair_fast = false: LAMMPS's general granular style takes the absolute damping as is.
+    p = P.resolve("binary-collision", {"partner": "wall", "mu_wall": 0.3, "pair_fast": False})
     lmp, lig = templater.render(p, "lammps"), templater.render(p, "liggghts")
     assert "pair_coeff      * * hooke 40000.0 1.0 tangential linear_nohistory 5000.0 0.8 damping velocity" in lmp
     assert "wall/gran granular hooke 40000.0 1.0 tangential linear_nohistory 5000.0 0.3 damping velocity xplane" in lmp
+    # The fast style (default, equal grains): damping per unit effective mass, m_eff = m/2
+    # for a grain pair (m = 0.16 g: 1/0.8e-4 = 12 500 1/s) and m for the wall (6250 1/s).
+    fast = templater.render(P.resolve("binary-collision", {"partner": "wall", "mu_wall": 0.3}), "lammps")
+    assert "pair_style      gran/hooke 40000.0 11428.571428571428 12499.999999999998 " in fast
+    assert "wall/gran hooke 40000.0 11428.571428571428 6249.999999999999 31249999.999999996 0.3 1 xplane" in fast
     assert "gamman_abs peratomtypepair 2 1.0 1.0 1.0 1.0" in lig
     assert "coefficientFriction peratomtypepair 2 0.8 0.3 0.3 0.3" in lig
     assert "absolute_damping on" in lig

@@ -7,15 +7,13 @@ thesis's e_n = 0.40), run once per session and shared by the tests of that engin
 from __future__ import annotations
 
 import json
-import math
 
-import numpy as np
 import pytest
 
 from conftest import ENGINE_PARAMS, granflow, needs_liggghts
 from granflow.decks import params, templater
 from granflow.decks.params import ParameterError
-from granflow.postproc import channel, ssh_open
+from granflow.postproc import ssh_open
 from granflow.runner import RunError, run
 
 SMALL = {"W": "4d", "L": "24d", "H": "30d", "jet_height": "22d", "jet_length": "6d", "Q": 4000.0,

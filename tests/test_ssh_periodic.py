@@ -14,7 +14,6 @@ Each run simulates 2.5 s (about 20 s of wall time on 2 ranks).
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest

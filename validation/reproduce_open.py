@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +30,9 @@ HERE = Path(__file__).parent
 OPEN = {"W": "5d", "L": "60d", "H": "55d", "theta": 50.0, "Q": 9000.0, "jet_height": "45d",
         "jet_length": "10d", "t_end": 7.0, "t_inflow": 5.5, "dump_dt": 0.05, "series_dt": 0.01,
         "restart_every": 100000}
+#: Traffic waves (§5.3.6) need a dump every few ms: a small channel dumped every 4 ms.
+WAVES = {"W": "4d", "L": "32d", "H": "40d", "jet_height": "30d", "jet_length": "6d", "Q": 4000.0,
+         "theta": 45.0, "t_end": 2.0, "dump_dt": 0.004, "series_dt": 0.01, "steady_tol": 0.1}
 PERIODIC = {"W": "5d", "L": "10d", "N": 2400, "kn": 4000.0, "e_n": 0.4, "t_end": 3.0,
             "dump_dt": 0.02, "steady_tol": 0.15}
 THESIS = {"phi": 59.0, "phi_err": 1.0, "Q": 9000.0, "Q_per_at_59": 9400.0,
@@ -69,7 +71,14 @@ def main(argv: list[str] | None = None) -> int:
     q_per = pa.record["flow_rate"]["Q_particles_per_s"]
     q_open = r["inflow"]["Q_achieved"]
     ratio = channel.equivalence_ratio(q_open, q_per)
-    result = {"open": r, "periodic": {"phi": phi, "Q_per": q_per, "run": str(per_dir),
+    wave_dir = runner.ensure_run("ssh-open", WAVES, args.engine, args.work / args.engine / "waves-W4",
+                                 np=args.np)
+    wa = ssh_open.analyze_run(wave_dir)
+    ssh_open.write_analysis(wa, wave_dir)
+    result = {"waves": {"run": str(wave_dir), "record": wa.record["waves"], "phi1": wa.record["phi"]["phi1"],
+                        "v_surface": wa.record["flowing_layer"]["v_surface_m_per_s"],
+                        "figure": str(wave_dir / "analysis" / "waves.png")},
+              "open": r, "periodic": {"phi": phi, "Q_per": q_per, "run": str(per_dir),
                                       "h_d": pa.record["flowing_thickness"]["h_d"]},
               "Q_per_over_Q": ratio.value, "relaxation": relaxation(a, OPEN["t_inflow"]),
               "thesis": THESIS, "engine": args.engine}
@@ -118,6 +127,30 @@ def report(res: dict[str, Any]) -> str:
     if rel:
         lines.append(f"| relaxation: grains left {rel['t_after_s']:.2g} s after the inflow stops | "
                      f"{100 * rel['fraction_left']:.0f} % | the heap erodes and empties (Fig. 5.7) |")
+    w = res.get("waves")
+    if w:
+        wr = w["record"]
+        lines += [
+            "",
+            f"Traffic waves (§5.3.6), a small channel (W = 4d, L = 32d, Q = 4000 grains/s, θ = 45°, "
+            f"φ1 = {w['phi1']:.1f}°) dumped every {1000 * wr['dump_dt_s']:.0f} ms over its steady "
+            f"window ({wr['frames']} frames): δH(x, t) in `{Path(w['figure']).name}` of that run.",
+            "",
+            "| | this run | thesis (experiment, W = 5 mm, φ = 45°) |",
+            "|---|---|---|",
+            f"| v_surf (m/s) | {wr.get('v_surf_m_per_s', float('nan')):.3g} (semblance "
+            f"{wr.get('semblance_surf', float('nan')):.2f}; grains' V_surface "
+            f"{np.nanmean(w['v_surface']):.3g}) | 0.82 |",
+            f"| v_up (m/s) | {wr.get('v_up_m_per_s', float('nan')):.3g} (semblance "
+            f"{wr.get('semblance_up', float('nan')):.2f}) | −0.12 (upstream) |",
+            "",
+            "A speed counts as measured when its semblance reaches "
+            f"{wr.get('min_semblance', 0.5):g} (1: a pattern travelling unchanged). "
+            + ("Both reach it." if wr.get("v_surf_coherent") and wr.get("v_up_coherent") else
+               "Not reached here: at this scale the surface carries no coherent waves (the "
+               "height in 1 d bins fluctuates by ~1 d from frame to frame), and the speeds "
+               "above are the best of noise, not measurements."),
+        ]
     lines += ["", f"Source: {th['source']}.", ""]
     return "\n".join(lines)
 

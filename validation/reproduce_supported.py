@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 from granflow import runner
-from granflow.decks import templater
 from granflow.io import atomic_write_text
 from granflow.postproc import supported
 
