@@ -134,6 +134,21 @@ RECIPES: dict[str, Recipe] = {
 #: Time series (kinetic energies, Σ v_x) written by the flow experiments; a resumed run
 #: writes ``series.<step>.dat`` beside it.
 SERIES_FILE = "series.dat"
+
+
+def output_plan(p: Params, dt: float, steps: int, *, dump_frames: int, series_samples: int,
+                thermo_lines: int) -> dict[str, Any]:
+    """When a flow deck writes: a dump frame every ``dump_dt`` (default t_end/dump_frames),
+    a series sample every ``series_dt`` (default t_end/series_samples), a progress line
+    ``thermo_lines`` times a run; ``dump_every``/``thermo_every`` in steps override."""
+    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / dump_frames) / dt))
+    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / series_samples) / dt))
+    return {
+        "dump_every": p.values.get("dump_every", dump_every),
+        "series_every": series_every,
+        "series_file": SERIES_FILE,
+        "thermo_every": p.values.get("thermo_every", max(1, steps // thermo_lines)),
+    }
 #: Start lattice spacing of the periodic SSH cell, in d; sites are jittered (a plain cubic
 #: lattice keeps exact rows and never relaxes into a 3D packing).
 SSH_LATTICE, SSH_JITTER = 1.1, 0.1
@@ -174,9 +189,8 @@ def ssh_periodic(p: Params) -> dict[str, Any]:
     settle = _steps(p["t_settle"], dt) if init == "settle_tilt" else 0
     flow = _steps(p["t_end"], dt)
     steps = settle + flow
-    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / 50) / dt))
-    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / 500) / dt))
     return {
+        **output_plan(p, dt, steps, dump_frames=50, series_samples=500, thermo_lines=200),
         "materials": ("grain", "grain", "wall", "base"),  # flow, base grains, side walls, floor
         "wall": True,
         "rough": rough,
@@ -195,10 +209,6 @@ def ssh_periodic(p: Params) -> dict[str, Any]:
         "settle_steps": settle,
         "flow_steps": flow,
         "steps": steps,
-        "dump_every": p.values.get("dump_every", dump_every),
-        "series_every": series_every,
-        "series_file": SERIES_FILE,
-        "thermo_every": p.values.get("thermo_every", max(1, steps // 200)),
         "rotation": p.values.get("rotation", True),
     }
 
@@ -294,10 +304,9 @@ def supported_periodic(p: Params) -> dict[str, Any]:
     base_x = [(i + 0.5) * L / nb for i in range(nb)]
     top = y_first + (ny - 1) * a + 0.5 * a
     steps = _steps(p["t_end"], dt)
-    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / 100) / dt))
-    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / 1000) / dt))
     base_type = k + 1
     return {
+        **output_plan(p, dt, steps, dump_frames=100, series_samples=1000, thermo_lines=100),
         # types 1..K flowing size classes, K+1 base grains, K+2 the floor (LIGGGHTS wall)
         "materials": ("grain",) * (k + 1) + ("base",),
         "n_atom_types": k + 1,
@@ -319,10 +328,6 @@ def supported_periodic(p: Params) -> dict[str, Any]:
         "skin": max(SUPPORTED_SKIN_D * d, 4.0 * p["v0"] * dt),
         "t_c_min": t_c_min,
         "steps": steps,
-        "dump_every": p.values.get("dump_every", dump_every),
-        "series_every": series_every,
-        "series_file": SERIES_FILE,
-        "thermo_every": p.values.get("thermo_every", max(1, steps // 100)),
     }
 
 
@@ -399,12 +404,13 @@ def ssh_open(p: Params) -> dict[str, Any]:
         "side_hi": rectangle((0.0, floor_y, W), (0.0, h, 0.0), (L, 0.0, 0.0)),
         "outlet": rectangle((L, floor_y, 0.0), (0.0, 0.0, W), (0.0, h, 0.0), element_size=max(h, W)),
     }
-    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / 50) / dt))
-    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / 1000) / dt))
+    outputs = output_plan(p, dt, steps, dump_frames=50, series_samples=1000, thermo_lines=200)
+    series_every = outputs["series_every"]
     # Restart steps on series samples: a resumed run's outflow count (which LAMMPS's fix
     # evaporate starts again from zero) is carried over exactly (postproc.series).
     restart_every = -(-p.values.get("restart_every", 0) // series_every) * series_every
     return {
+        **outputs,
         "restart_every": restart_every,
         "materials": ("grain", "grain", "wall", "base"),  # flow, base grains, walls, floor
         "wall": True,
@@ -427,10 +433,6 @@ def ssh_open(p: Params) -> dict[str, Any]:
         "gravity_tilted": (math.sin(theta), -math.cos(theta), 0.0),
         "g": g,
         "steps": steps,
-        "dump_every": p.values.get("dump_every", dump_every),
-        "series_every": series_every,
-        "series_file": SERIES_FILE,
-        "thermo_every": p.values.get("thermo_every", max(1, steps // 200)),
         "rotation": p.values.get("rotation", True),
     }
 
