@@ -33,10 +33,7 @@ def runs(request, tmp_path_factory):
     base = tmp_path_factory.mktemp(f"avalanche-{engine}")
     out = {}
     for name, case in (("full", CASE), ("short", SHORT)):
-        p = P.resolve("avalanche", case, engine=engine)
-        run_dir = templater.write_run_dir(p, engine, base / name)
-        runner.run(run_dir, np=1, progress=False)
-        out[name] = run_dir
+        out[name] = runner.ensure_run("avalanche", case, engine, base / name, np=1, progress=False)
     return engine, out
 
 

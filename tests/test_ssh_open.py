@@ -14,6 +14,7 @@ from conftest import ENGINE_PARAMS, granflow, needs_liggghts
 from granflow.decks import params, templater
 from granflow.decks.params import ParameterError
 from granflow.postproc import ssh_open
+from granflow import runner
 from granflow.runner import RunError, run
 
 SMALL = {"W": "4d", "L": "24d", "H": "30d", "jet_height": "22d", "jet_length": "6d", "Q": 4000.0,
@@ -26,9 +27,8 @@ _RUNS: dict[str, tuple] = {}
 def _small_channel(engine: str, tmp_path_factory) -> tuple:
     """The small channel's run and analysis on ``engine``, once per session."""
     if engine not in _RUNS:
-        out = tmp_path_factory.mktemp(f"open-{engine}") / "run"
-        templater.write_run_dir(params.resolve("ssh-open", SMALL, engine=engine), engine, out)
-        run(out, np=1, progress=False)
+        out = runner.ensure_run("ssh-open", SMALL, engine, tmp_path_factory.mktemp(f"open-{engine}") / "run",
+                                progress=False)
         a = ssh_open.analyze_run(out)
         ssh_open.write_analysis(a, out)
         _RUNS[engine] = (engine, out, a)

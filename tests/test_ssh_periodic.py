@@ -40,10 +40,8 @@ def runs(request, tmp_path_factory):
     base = tmp_path_factory.mktemp(f"ssh-{engine}")
     out = {}
     for name, case in CASES.items():
-        p = P.resolve("ssh-periodic", {**SMALL_CELL, **case}, engine=engine)
-        run_dir = templater.write_run_dir(p, engine, base / name)
-        runner.run(run_dir, np=2, progress=False)
-        out[name] = run_dir
+        out[name] = runner.ensure_run("ssh-periodic", {**SMALL_CELL, **case}, engine, base / name,
+                                      np=2, progress=False)
     return engine, out
 
 

@@ -45,10 +45,7 @@ def runs(request, tmp_path_factory):
     base = tmp_path_factory.mktemp(f"supported-{engine}")
     out = {}
     for name, case in CASES.items():
-        p = P.resolve("supported-periodic", case, engine=engine)
-        run_dir = templater.write_run_dir(p, engine, base / name)
-        runner.run(run_dir, np=2, progress=False)
-        out[name] = run_dir
+        out[name] = runner.ensure_run("supported-periodic", case, engine, base / name, np=2, progress=False)
     return engine, out
 
 

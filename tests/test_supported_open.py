@@ -37,10 +37,7 @@ def runs(request, tmp_path_factory):
     base = tmp_path_factory.mktemp(f"supported-open-{engine}")
     out = {}
     for name, case in CASES.items():
-        p = P.resolve("supported-open", case, engine=engine)
-        run_dir = templater.write_run_dir(p, engine, base / name)
-        runner.run(run_dir, np=1, progress=False)
-        out[name] = run_dir
+        out[name] = runner.ensure_run("supported-open", case, engine, base / name, np=1, progress=False)
     return engine, out
 
 
