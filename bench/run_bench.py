@@ -4,12 +4,19 @@
 (a) Engines. The experiment ``bench-box`` (decks/experiments/bench-box.toml: ~6000 SSH
 grains, periodic along the flow, flat base and side walls, gravity tilted by phi) is
 first run once per engine to let its lattice settle into a dense block; the deck saves
-the settled block as a restart file. Every timed run is a fresh run directory resumed
-from that restart through ``granflow.runner.run(dir, np=N, resume=True)``, so all the
-runs of one engine start from the same state, with 1 and 2 MPI ranks. Throughput is
-``atoms x steps / loop time`` from the engine's ``Loop time of X on N procs for S steps
-with A atoms`` line in the run's log: setup (reading the restart, the first neighbour
-list) is excluded. Each run is checked for a constant atom count.
+the settled block as a restart file. Every timed run starts from that restart, with 1
+and 2 MPI ranks: the GENERATED deck of each style (LAMMPS ``gran/hooke``, the default for
+equal grains, and ``granular``, ``pair_fast = false``; LIGGGHTS ``hooke/stiffness``) as a
+fresh run directory resumed through ``granflow.runner.run(dir, np=N, resume=True)``, and
+the hand-tuned REFERENCE deck of the same physics (bench/reference/, run as is with
+``-var restart/steps/thermo``); the default style also at the thesis's dt = t_c/730. The
+runs are interleaved over ``--repeat`` rounds so that other load falls alike on all.
+Throughput is ``atoms x steps / loop time`` from the engine's ``Loop time of X on N procs
+for S steps with A atoms`` line: setup (reading the restart, the first neighbour list) is
+excluded. Each run is checked for a constant atom count. The table gives generated /
+reference (goal >= 0.95, also per CPU-second of the engine at 1 rank, which other
+processes sharing the cores barely move), the 2-vs-1-rank speedup (goal >= 1.7) and the
+simulated seconds per wall-clock hour at t_c/50 and t_c/730.
 
 (b) Dump reading: ``bench/reader_bench.py``. A dump of ``--atoms`` grains per frame and
 about ``--dump-mb`` MB, as text, gzip and LAMMPS binary, read by cat, granflow (1 and N
@@ -267,7 +274,7 @@ def _summary(runs: list[dict[str, Any]], n: int) -> dict[str, Any]:
 
 
 def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
-                 t_settle: float | None, work: Path) -> dict[str, Any]:
+                 t_settle: float | None, work: Path, settle_np: int | None = None) -> dict[str, Any]:
     """Settle once; then, ``repeat`` times and interleaved (so that other load falls alike
     on all), every style's generated and reference deck at each rank count, and the first
     style's generated deck at the thesis's dt, all from the settled restart."""
@@ -287,7 +294,7 @@ def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
         settle_dir = root / "settle"
         p_settle = params_mod.resolve(EXPERIMENT, {**base, "t_end": 0.5 * p0["dt"]}, engine=engine)
         templater.write_run_dir(p_settle, engine, settle_dir)
-        np_settle = max(ranks)
+        np_settle = settle_np or max(ranks)
         log(f"  {engine}: settling {natoms} grains for {settle_steps} steps on {np_settle} rank(s) ...")
         rec = runner.run(settle_dir, np=np_settle, progress=False)
         info = parse_log(settle_dir / rec["log"])
@@ -502,6 +509,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--settle", type=float, metavar="SECONDS",
                     help="t_settle of the settling run (default: the experiment's, 0.15 s)")
     ap.add_argument("--ranks", default="1,2", help="MPI rank counts, comma-separated (default 1,2)")
+    ap.add_argument("--settle-np", type=int,
+                    help="ranks of the (untimed) settling run (default: the largest of --ranks; "
+                         "1 is faster while other processes hold the cores)")
     ap.add_argument("--engines", default=",".join(ENGINES), help="default lammps,liggghts")
     ap.add_argument("--repeat", type=int, help="timed repeats of each measurement (default 3)")
     ap.add_argument("--dump-mb", type=float, help="size of the generated dump in MB (default 600)")
@@ -559,7 +569,7 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 log(f"(a) {engine}: {args.steps} timed steps x ranks {ranks} x {args.repeat}")
                 res["engines"][engine] = engine_bench(
-                    engine, ranks, args.steps, args.repeat, args.settle, work)
+                    engine, ranks, args.steps, args.repeat, args.settle, work, args.settle_np)
         if not args.no_dump:
             log(f"(b) dump reading, {args.repeat} run(s) per reader")
             res["dump"] = dump_bench(args.dump_mb, args.atoms, args.repeat, work, args.dump_procs)

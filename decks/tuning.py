@@ -5,7 +5,8 @@ LAMMPS pair style (see decks/README.md, "Which LAMMPS style"):
 
 - ``pair_style granular`` (hooke, ``damping velocity``, ``linear_nohistory``) takes the
   thesis's ABSOLUTE damping γ_n, γ_t (kg/s) for any pair of grains;
-- ``pair_style gran/hooke`` (≈ 1.3–1.5× faster) takes damping PER UNIT EFFECTIVE MASS:
+- ``pair_style gran/hooke`` (≈ 1.5× faster, docs/performance.md) takes damping PER UNIT
+  EFFECTIVE MASS:
   its forces are F_n = k_n δ − m_eff γ_n' v_n and F_t = −min(m_eff γ_t' |v_s|, μ|F_n|),
   with m_eff = m_i m_j/(m_i + m_j) (a grain in a ``fix freeze`` group counts as infinitely
   heavy, m_eff = the other's mass). With γ' = γ/m_eff it is the thesis's law exactly
@@ -68,8 +69,8 @@ def per_unit_mass(gamma: float, m_i: float, m_j: float | None = None) -> float:
 # --------------------------------------------------------------------------------------
 
 #: Neighbour skin in grain diameters. Measured on bench-box (5940 grains, 1 rank, CPU time
-#: of 3 x 2000 steps, bench/README.md): 0.05, 0.1 and 0.2 d within 3 % of each other on
-#: both engines (the engine notes: 0.5 d is 5-30 % slower).
+#: of 3 x 3000 steps, docs/performance.md): 0.05, 0.1 and 0.2 d within the ±5 % noise of
+#: each other on both engines, none measurably faster (engine notes: 0.5 d is 5-30 % slower).
 SKIN_D = 0.1
 #: Rebuild check every step, rebuild only when a grain moved by half the skin: never a
 #: missed contact at any dt, and checking costs < 2 % of the loop ("Neigh").
