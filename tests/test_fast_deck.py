@@ -71,6 +71,23 @@ def test_gran_hooke_damping_is_per_unit_effective_mass():
     assert tuning.per_unit_mass(g_n, m, m) * (m * m / (m + m)) == pytest.approx(g_n, rel=4e-16)
 
 
+def test_domain_split_never_cuts_the_flow_depth():
+    """processors: '1' on the depth axis (and on z in 2D), '*' where the load is even."""
+    assert tuning.processors_grid("z") == "* * 1"  # bench-box: depth z, walls in y
+    assert tuning.processors_grid("y") == "* 1 *"  # SSH cells: depth y, walls in z
+    assert tuning.processors_grid("y", 2) == "* 1 1"
+    with pytest.raises(ValueError, match="depth_axis"):
+        tuning.processors_grid("w")
+    for engine in ("lammps", "liggghts"):
+        bench = _deck("bench-box", {}, engine)
+        ssh = _deck("ssh-periodic", {}, engine)
+        assert re.search(r"^processors\s+\* \* 1$", bench, re.M)
+        assert re.search(r"^processors\s+\* 1 \*$", ssh, re.M)
+        d = P.resolve("ssh-periodic", {}).values["d"]
+        skin = float(re.search(r"^neighbor\s+(\S+) bin$", ssh, re.M).group(1))
+        assert skin == pytest.approx(tuning.SKIN_D * d, rel=1e-15)
+
+
 def test_liggghts_deck_does_not_change_with_pair_fast():
     assert _deck("ssh-periodic", {"pair_fast": True}, "liggghts") == \
         _deck("ssh-periodic", {"pair_fast": False}, "liggghts")
