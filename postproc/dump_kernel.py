@@ -71,12 +71,12 @@ static inline const char *parse_number(const char *p, const char *end, double *o
     if (*p == '-') { neg = 1; p++; } else if (*p == '+') p++;
     uint64_t m = 0;
     const char *d0 = p;
-    while (p < end && is_digit(*p)) { m = m * 10 + (uint64_t)(*p - '0'); p++; }
+    while (is_digit(*p)) { m = m * 10 + (uint64_t)(*p - '0'); p++; }
     int64_t nd = p - d0, exp10 = 0;
-    if (p < end && *p == '.') {
+    if (*p == '.') {
         p++;
         const char *f0 = p;
-        while (p < end && is_digit(*p)) { m = m * 10 + (uint64_t)(*p - '0'); p++; }
+        while (is_digit(*p)) { m = m * 10 + (uint64_t)(*p - '0'); p++; }
         exp10 = -(p - f0);
         nd += p - f0;
     }
@@ -89,13 +89,13 @@ static inline const char *parse_number(const char *p, const char *end, double *o
         if (lower_eq(p, t, "nan")) { *out = __builtin_nan(""); return t; }
         return NULL;
     }
-    if (p < end && (*p == 'e' || *p == 'E')) {
+    if (*p == 'e' || *p == 'E') {
         p++;
         int eneg = 0;
         int64_t e = 0;
-        if (p < end && (*p == '+' || *p == '-')) { eneg = (*p == '-'); p++; }
+        if (*p == '+' || *p == '-') { eneg = (*p == '-'); p++; }
         const char *e0 = p;
-        while (p < end && is_digit(*p)) { if (e < 100000) e = e * 10 + (*p - '0'); p++; }
+        while (is_digit(*p)) { if (e < 100000) e = e * 10 + (*p - '0'); p++; }
         if (p == e0) return NULL;
         exp10 += eneg ? -e : e;
     }
@@ -133,15 +133,17 @@ int64_t count_lines(const char *buf, int64_t len) {
 int64_t parse_block(const char *buf, int64_t len, int64_t nrows, int32_t ncol,
                     double *out, int64_t row0, int64_t stride) {
     const char *p = buf, *end = buf + len;
+    if (len <= 0 || buf[len - 1] != '\n') return -1;  /* the scans below stop at a '\n' */
     for (int64_t i = 0; i < nrows; i++) {
         double *o = out + row0 + i;
+        if (p >= end) return -(i + 1);
         for (int32_t c = 0; c < ncol; c++, o += stride) {
-            while (p < end && is_ws(*p)) p++;
+            while (is_ws(*p)) p++;
             if (p >= end || *p == '\n') return -(i + 1);
             p = parse_number(p, end, o);
             if (!p) return -(i + 1);
         }
-        while (p < end && is_ws(*p)) p++;
+        while (is_ws(*p)) p++;
         if (p >= end || *p != '\n') return -(i + 1);
         p++;
     }
