@@ -131,6 +131,27 @@ def disc_strip_area(centre, radius, lo, hi) -> np.ndarray:
     return _grain_slab_measure(centre, radius, lo, hi, 2)
 
 
+def _searchsorted(edges: np.ndarray, values: np.ndarray, side: str) -> np.ndarray:
+    """``np.searchsorted(edges, values, side)``, by arithmetic when the edges are evenly
+    spaced (profiles' usual slabs): O(n) instead of O(n log m), and the same integers, since
+    the estimate floor((v − e0)/Δ) is off by at most one and is corrected against the edges."""
+    values = np.asarray(values, dtype=float)
+    n = edges.size
+    step = (edges[-1] - edges[0]) / (n - 1)
+    if n < 3 or not np.allclose(np.diff(edges), step, rtol=1e-9, atol=0.0):
+        return np.searchsorted(edges, values, side=side)
+    with np.errstate(invalid="ignore"):
+        est = np.floor((values - edges[0]) / step) + 1
+    nan = np.isnan(est)
+    r = np.clip(np.where(nan, n, est), 0, n).astype(np.int64)  # NaN sorts last
+    # r counts the edges below v ("left": < v, "right": ≤ v); fix the estimate both ways.
+    below = (lambda e, v: e < v) if side == "left" else (lambda e, v: e <= v)
+    up = (r < n) & below(edges[np.minimum(r, n - 1)], values)
+    r = r + up
+    down = (r > 0) & ~below(edges[np.maximum(r - 1, 0)], values) & ~nan
+    return r - down
+
+
 def _check_edges(edges) -> np.ndarray:
     edges = np.asarray(edges, dtype=float)
     if edges.ndim != 1 or edges.size < 2:
@@ -170,24 +191,24 @@ def packing_fraction_profile(coord, radius, edges, cross_section_area, dim: int 
     total = np.zeros(nslab)
     if coord.size:
         below = _BELOW[dim]
-        # For each grain, the slabs it touches run from first to last; evaluate only those
-        # (at most `span` per grain) instead of every slab.
-        first = np.clip(np.searchsorted(edges, coord - radius, side="right") - 1, 0, nslab - 1)
-        last = np.clip(np.searchsorted(edges, coord + radius, side="left") - 1, 0, nslab - 1)
+        # For each grain, the slabs it touches run from first to last: the measure below
+        # each of their span + 1 edges is evaluated once, and slab k gets the difference
+        # between its top and bottom edges. Edges past a grain (or past the last edge, where
+        # the index is capped) give equal values, hence zero shares: no mask is needed.
+        bottom = coord - radius
+        first = np.clip(_searchsorted(edges, bottom, "right") - 1, 0, nslab - 1)
+        last = np.clip(_searchsorted(edges, coord + radius, "left") - 1, 0, nslab - 1)
         span = int(max(np.max(last - first) + 1, 1))
-        chunk = max(1, _CHUNK_PAIRS // span)
-        offsets = np.arange(span)
+        chunk = max(1, _CHUNK_PAIRS // (span + 1))
+        offsets = np.arange(span + 1)
         for start in range(0, coord.size, chunk):
             sl = slice(start, start + chunk)
-            k = first[sl, None] + offsets  # (grains, span)
-            valid = k <= last[sl, None]
-            k = np.minimum(k, nslab - 1)
+            k = np.minimum(first[sl, None] + offsets, nslab)  # edge indices (grains, span + 1)
             r = radius[sl, None]
-            bottom = coord[sl, None] - r
-            t_hi = np.clip(edges[k + 1] - bottom, 0.0, 2.0 * r)
-            t_lo = np.clip(edges[k] - bottom, 0.0, 2.0 * r)
-            share = np.where(valid, below(t_hi, r) - below(t_lo, r), 0.0)
-            total += np.bincount(k.ravel(), weights=share.ravel(), minlength=nslab)
+            measure = below(np.clip(edges[k] - bottom[sl, None], 0.0, 2.0 * r), r)
+            share = np.diff(measure, axis=1)  # slab k[:, j] holds measure[j + 1] − measure[j]
+            total += np.bincount(np.minimum(k[:, :-1], nslab - 1).ravel(), weights=share.ravel(),
+                                 minlength=nslab)
     return total / (float(cross_section_area) * np.diff(edges))
 
 
@@ -198,19 +219,20 @@ def packing_fraction_profile(coord, radius, edges, cross_section_area, dim: int 
 
 def _slab_index(coord: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Slab index of each centre (lo ≤ s < hi), −1 for centres outside [e_0, e_m)."""
-    k = np.searchsorted(edges, coord, side="right") - 1
+    k = _searchsorted(edges, coord, "right") - 1
     k[(k < 0) | (k >= edges.size - 1)] = -1
     return k
 
 
-def _slab_sums(coord, values, edges) -> tuple[np.ndarray, np.ndarray]:
-    """Per-slab sums of ``values`` (shape (n,) or (n, ...)) and per-slab counts."""
+def _slab_sums(coord, values, edges, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-slab sums of ``values`` (shape (n,) or (n, ...)) and per-slab counts
+    (``index``: the grains' :func:`_slab_index`, when already known)."""
     coord = np.asarray(coord, dtype=float).ravel()
     values = np.asarray(values, dtype=float)
     if values.shape[:1] != coord.shape:
         raise ValueError(f"values must have one row per grain: {values.shape} vs {coord.shape}")
     nslab = edges.size - 1
-    k = _slab_index(coord, edges)
+    k = _slab_index(coord, edges) if index is None else index
     inside = k >= 0
     k = k[inside]
     count = np.bincount(k, minlength=nslab).astype(float)
@@ -264,11 +286,12 @@ class ProfileAccumulator:
     def add(self, coord, **named_values) -> None:
         """Add one frame: the grains' coordinates and any per-grain values by name."""
         coord = np.asarray(coord, dtype=float).ravel()
-        _, count = _slab_sums(coord, np.zeros(coord.size), self.edges)
+        index = _slab_index(coord, self.edges)  # once per frame, shared by every value
+        _, count = _slab_sums(coord, np.zeros(coord.size), self.edges, index)
         self._count += count
         self.n_frames += 1
         for name, values in named_values.items():
-            sums, cnt = _slab_sums(coord, values, self.edges)
+            sums, cnt = _slab_sums(coord, values, self.edges, index)
             if name in self._sums:
                 if self._sums[name].shape != sums.shape:
                     raise ValueError(f"{name!r} changed shape between frames")

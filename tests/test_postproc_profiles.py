@@ -388,3 +388,20 @@ def test_hydrostatic_pressure_of_a_linear_profile():
     y = np.linspace(0.0, H, 1001)
     p = hydrostatic_pressure(y, 0.6 * (1 - y / H), 1.0, 1.0, 0.0)
     np.testing.assert_allclose(p[:-1], (0.3 * (H - y) ** 2 / H)[:-1], rtol=1e-9)
+
+
+def test_searchsorted_by_arithmetic_matches_numpy():
+    # The evenly spaced fast path must give numpy's integers exactly, edges and their
+    # neighbouring doubles included (a grain centred on a slab boundary), NaN sorting last.
+    from granflow.postproc.profiles import _searchsorted
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        n = int(rng.integers(3, 400))
+        edges = rng.normal() + rng.uniform(1e-4, 1.0) * np.arange(n)
+        step = edges[1] - edges[0]
+        v = np.concatenate([rng.uniform(edges[0] - 2 * step, edges[-1] + 2 * step, 500), edges,
+                            np.nextafter(edges, -np.inf), np.nextafter(edges, np.inf),
+                            [np.nan, -np.inf, np.inf]])
+        for side in ("left", "right"):
+            np.testing.assert_array_equal(_searchsorted(edges, v, side), np.searchsorted(edges, v, side=side))
