@@ -37,6 +37,7 @@ test: setup engines  ## the test suite on the real engines
 	$(BIN)/python -m pytest -q tests
 
 bench: setup engines  ## engine and dump-reader throughput (writes bench/results/bench.json)
+	$(BIN)/pip install -q -e '.[bench]'
 	$(BIN)/python bench/run_bench.py
 
 ssh: setup  ## a small periodic SSH cell on ENGINE (1200 grains, 2.5 s), analysed: runs/ssh-demo
