@@ -1,9 +1,9 @@
 """Does the default time step dt = t_c/50 change the results? (issue 7)
 
 One small periodic SSH cell (the ``make ssh`` set-up: ssh-periodic, k_n = 4000 N/m,
-e_n = 0.40, N = 1200, t_end = 2.5 s, steady_tol 0.15) is run at dt = t_c/50, t_c/100 and
-t_c/200 from the same start (and at t_c/50 with ``pair_fast = false``, the general LAMMPS
-style), analysed with :func:`granflow.postproc.ssh.analyze_run`, and its numbers (Q, h,
+e_n = 0.40, N = 1200, t_end = 2.5 s, steady_tol 0.15) is run at dt = t_c/50, t_c/100,
+t_c/200 and the thesis's t_c/730 from the same start (and at t_c/50 with
+``pair_fast = false``, the general LAMMPS style), analysed with :func:`granflow.postproc.ssh.analyze_run`, and its numbers (Q, h,
 free surface, interior ν, contacts per grain) and profiles V_x(y), ν(y) (flowing layer
 and heap apart) are compared with their uncertainties. Writes
 ``validation/dt_comparison.md`` and ``.json``.
@@ -49,9 +49,11 @@ RUNS: dict[str, dict[str, Any]] = {
     "tc200": {"dt": "tc/200"},
     "tc100": {"dt": "tc/100"},
     "tc50-granular": {"dt": "tc/50", "pair_fast": False},
+    "tc730": {"dt": "tc/730"},  # the thesis's step
 }
-#: (a, b) pairs compared: each against the finest step, and the two styles at t_c/50.
-PAIRS = (("tc50", "tc200"), ("tc100", "tc200"), ("tc50", "tc50-granular"))
+#: (a, b) pairs compared: against t_c/200 and the thesis's t_c/730, and the two styles.
+PAIRS = (("tc50", "tc200"), ("tc100", "tc200"), ("tc50", "tc50-granular"),
+         ("tc200", "tc730"), ("tc50", "tc730"))
 BLOCKS = 5
 #: Differences larger than this many combined standard errors count as significant.
 Z_LIMIT = 2.0
@@ -266,29 +268,32 @@ def main(argv: list[str] | None = None) -> int:
 #: regenerated table must be read again against them.
 NOTES = """## What the tables say (measured 2026-12-13)
 
-- **Q and h: the default dt = t_c/50 is fine.** Q differs from the t_c/200 run by −0.8 %
-  (0.4 σ) and h by +1.9 % (0.5 σ). The t_c/100 run is 4–7 % below both in Q and h (1.9 σ
-  from t_c/200): not monotonic in dt, so run-to-run scatter rather than a trend. Q and h
-  are the numbers the SSH equation and the thesis's tables use.
-- **The heap's packing and creep do depend on dt, beyond the errors.** From t_c/200 to
-  t_c/100 to t_c/50 the interior packing fraction rises 0.549 → 0.555 → 0.560 (+1.9 %,
-  3.9 σ), the free surface sits 0.4 d lower, contacts per grain rise 4.09 → 4.24 → 4.42,
-  and the creep velocity in the heap roughly doubles with each doubling of dt (at
-  y = 6.25 d: 1.3, 2.7, 5.2 mm/s at t_c/200, t_c/100, t_c/50; the V_x(y) heap rows:
-  χ²/slab 60–130, most slabs outside 2 σ). The near-surface velocity is up to 9 % higher at t_c/50.
-  This is the regularized-Coulomb dashpot at γ_t = 5000 kg/s, far beyond the explicit limit
-  at any of these steps (γ_t dt/m_t ≫ 1): it has no true static friction, and how fast the
-  heap creeps follows dt (shared/engine-notes.md). The creep still changes between
-  t_c/100 and t_c/200, so none of these steps is converged for it: creep and packing
-  studies need smaller steps and a convergence check (the thesis used t_c/730).
+- **Q and h: the default dt = t_c/50 is close.** Against t_c/200, Q differs by −0.8 %
+  (0.4 σ) and h by +1.9 % (0.5 σ); against the thesis's t_c/730, Q by −4.9 % (2.3 σ) and
+  h by +3.8 % (1.1 σ). Q at t_c/50, t_c/100, t_c/200 (1610, 1552, 1624) is not monotonic
+  in dt, so part of these differences is run-to-run scatter; t_c/730 gives 1693 ± 22.
+  Q and h are the numbers the SSH equation and the thesis's tables use: expect them
+  within ≈ 5 % of the thesis's step at t_c/50.
+- **The flowing layer's V_x(y):** t_c/200 and t_c/730 agree within 2 σ in 86 % of the
+  slabs (χ²/slab 1.4); t_c/50 differs from t_c/730 by up to 13 % (χ²/slab 15), most of it
+  from the free surface, which sits 0.6 d lower at t_c/50.
+- **The heap's packing and creep depend on dt, beyond the errors, down to t_c/730.** The
+  interior packing fraction falls monotonically with dt: 0.560, 0.555, 0.549, 0.544 at
+  t_c/50, t_c/100, t_c/200, t_c/730 (t_c/50 vs t_c/730: +2.9 %, 6.9 σ); contacts per grain
+  4.42, 4.24, 4.09, 3.92. The creep velocity in the heap (at y = 6.25 d) is 5.2, 2.7, 1.3,
+  0.61 mm/s: it halves with each halving of dt down to t_c/200 and still falls at
+  t_c/730 (the V_x(y) heap rows: χ²/slab 40–210). This is the regularized-Coulomb dashpot
+  at γ_t = 5000 kg/s, far beyond the explicit limit at all these steps (γ_t dt/m_t ≫ 1): it
+  has no true static friction, and how fast the heap creeps follows dt
+  (shared/engine-notes.md). Creep and the heap's packing are not converged at any step
+  here; compare them only at equal dt (the thesis's t_c/730 for thesis numbers).
 - **The yardstick for 'within error':** the block errors are from ONE run. Two runs that
   differ only in the LAMMPS pair style (gran/hooke vs granular at t_c/50, which separate
   like any two runs of a chaotic packing) agree on every number within 1.7 σ and on the
   flowing-layer V_x(y) within 2 σ everywhere, but their ν(y) profiles differ by χ²/slab
   7–14: the heap's frozen structure varies from run to run more than within a run, so the
-  ν(y) block errors understate the run-to-run scatter. The dt trend of ν_interior and of
-  the creep is larger than that scatter; the flowing-layer V_x difference (χ²/slab 15
-  against 0.6) is too.
+  ν(y) block errors understate the run-to-run scatter. The dt trends of ν_interior and of
+  the creep are monotonic and far larger than that scatter.
 - **The pair style changes nothing measurable:** tc50 vs tc50-granular: Q +1.3 % (0.6 σ),
   h +6.6 % (1.7 σ), free surface and ν_interior identical to 0.1 %.
 """
