@@ -6,8 +6,7 @@ LAMMPS pair style (see decks/README.md, "Which LAMMPS style"):
 - ``pair_style granular`` (hooke, ``damping velocity``, ``linear_nohistory``) takes the
   thesis's ABSOLUTE damping γ_n, γ_t (kg/s) for any pair of grains;
 - ``pair_style gran/hooke`` (≈ 1.5× faster, docs/performance.md) takes damping PER UNIT
-  EFFECTIVE MASS:
-  its forces are F_n = k_n δ − m_eff γ_n' v_n and F_t = −min(m_eff γ_t' |v_s|, μ|F_n|),
+  EFFECTIVE MASS: its forces are F_n = k_n δ − m_eff γ_n' v_n and F_t = −min(m_eff γ_t' |v_s|, μ|F_n|),
   with m_eff = m_i m_j/(m_i + m_j) (a grain in a ``fix freeze`` group counts as infinitely
   heavy, m_eff = the other's mass). With γ' = γ/m_eff it is the thesis's law exactly
   when m_eff is the same for every contact, i.e. for grains of ONE mass (no fix freeze:
@@ -16,8 +15,10 @@ LAMMPS pair style (see decks/README.md, "Which LAMMPS style"):
 
 The two styles differ in one more place: ``granular`` applies a pair's tangential force
 at the contact point (torque lever arm R − δ/2), ``gran/hooke`` at R, which is the thesis's
-M = R_i F ∧ n (§2.2.6). The difference is a relative δ/d ≈ 10⁻⁴–10⁻³ of the torques; with
-rotation blocked the two give the same trajectories to round-off (tests/test_fast_deck.py).
+M = R_i F ∧ n (§2.2.6). The difference is a relative δ/d of the torques (≈ 10⁻³ at the
+thesis's k_n, ≈ 5·10⁻³ in impacts at a softened k_n = 4000 N/m); with rotation blocked the
+two give the same trajectories to round-off (tests/test_fast_deck.py), with rotation the
+averaged flow agrees within its errors (validation/dt_comparison.md, tc50-granular).
 
 Not exact, so never emitted: ``gran/hooke/history`` for the Cundall spring (its history
 update and slip rescaling are the classic ones, not ``linear_history``'s; engine notes:
