@@ -57,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--engine", default="lammps", choices=("lammps", "liggghts"))
     ap.add_argument("--np", type=int, default=1)
     ap.add_argument("--out", type=Path, default=HERE)
+    ap.add_argument("--sweep", type=Path, default=None,
+                    help="a collected campaign of sweeps/ssh-open-W-Q.toml: adds phi(Q) per W, "
+                         "gamma vs h and the SSH equation on the open runs")
     args = ap.parse_args(argv)
 
     open_dir = runner.ensure_run("ssh-open", OPEN, args.engine, args.work / args.engine / "open-W5", np=args.np)
@@ -82,10 +85,30 @@ def main(argv: list[str] | None = None) -> int:
                                       "h_d": pa.record["flowing_thickness"]["h_d"]},
               "Q_per_over_Q": ratio.value, "relaxation": relaxation(a, OPEN["t_inflow"]),
               "thesis": THESIS, "engine": args.engine}
+    if args.sweep:
+        result["sweep"] = sweep_summary(args.sweep, args.out / "ssh_open_phi_vs_Q.png")
     atomic_write_text(args.out / "ssh_open.json", json.dumps(result, indent=2, default=float) + "\n")
     atomic_write_text(args.out / "ssh_open.md", report(result))
     print(report(result))
     return 0
+
+
+def sweep_summary(campaign: Path, figure: Path) -> dict[str, Any]:
+    """φ1(Q) per W, γ vs h and the SSH equation from a collected ssh-open campaign
+    (``fits.json``, ``results.csv``), with the φ(Q) figure (Figs. 5.10, 5.19)."""
+    import csv
+
+    from granflow.postproc import plots_channel
+
+    fits = json.loads((campaign / "fits.json").read_text())
+    with (campaign / "results.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    series = {label: tuple(zip(*pts)) for label, pts in fits["phi_vs_Q"].items()}
+    plots_channel.phi_vs_q_figure(series, figure, title=f"open channel, {campaign.name}")
+    finished = {r["run"] for r in rows}
+    planned = sorted(p.name for p in (campaign / "runs").iterdir() if p.is_dir())
+    return {"campaign": campaign.name, "rows": rows, "fits": fits, "figure": figure.name,
+            "not_finished": [p for p in planned if p not in finished]}
 
 
 def report(res: dict[str, Any]) -> str:
@@ -151,6 +174,26 @@ def report(res: dict[str, Any]) -> str:
                "height in 1 d bins fluctuates by ~1 d from frame to frame), and the speeds "
                "above are the best of noise, not measurements."),
         ]
+    sw = res.get("sweep")
+    if sw:
+        f = sw["fits"]
+        lines += ["", f"Sweep `{sw['campaign']}` (sweeps/ssh-open-W-Q.toml: L = 24d, θ = 45°, 2 s each): "
+                  f"φ∞(Q) per W in `{sw['figure']}`.", "",
+                  "| W/d | Q (grains/s) | φ1 (°) | φ from the surface (°) | h (d) | h/W | τ (s) | γ (1/s) |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in sorted(sw["rows"], key=lambda r: (float(r["W_d"]), float(r["Q_achieved"]))):
+            lines.append(f"| {float(r['W_d']):g} | {float(r['Q_achieved']):.0f} | {float(r['phi1']):.1f} | "
+                         f"{float(r['phi_surface']):.1f} | {float(r['h_d']):.2f} | {float(r['h_over_W']):.2f} | "
+                         f"{float(r['tau_s']):.3f} | {float(r['gamma_per_s']):.2f} |")
+        if sw["not_finished"]:
+            lines.append(f"| not finished: {', '.join(sw['not_finished'])} | | | | | | | |")
+        g, e = f.get("gamma_vs_h"), f.get("ssh_equation")
+        if g:
+            lines += ["", f"γ = (dγ/dh) h through the origin: dγ/dh = {g['slope_per_s_per_d']:.3f} ± "
+                      f"{g['slope_err']:.3f} s⁻¹ per d over {g['n']} runs (§5.3.5: γ ∝ h, slope independent of W)."]
+        if e:
+            lines += [f"SSH equation on these open runs (tan φ1 against h/W): μ_i = {e['mu_i']:.2f} ± "
+                      f"{e['mu_i_err']:.2f}, μ_w = {e['mu_w']:.2f} ± {e['mu_w_err']:.2f}, r² = {e['r2']:.2f}."]
     lines += ["", f"Source: {th['source']}.", ""]
     return "\n".join(lines)
 
