@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from granflow import runner
-from granflow.io import atomic_write_text
+from granflow.io import atomic_write_bytes, atomic_write_text
 from granflow.postproc import channel, ssh, ssh_open
 
 HERE = Path(__file__).parent
@@ -69,7 +69,13 @@ def main(argv: list[str] | None = None) -> int:
     phi = round(r["phi"]["phi1"], 1)
     per_dir = runner.ensure_run("ssh-periodic", {**PERIODIC, "phi": phi}, args.engine,
                                 args.work / args.engine / f"periodic-W5-phi{phi:g}", np=args.np)
-    pa = ssh.analyze_run(per_dir)
+    try:
+        pa = ssh.analyze_run(per_dir)
+        per_window = "steady window"
+    except ssh.AnalysisError as exc:  # a cell this steep may accelerate for ever
+        print(f"  {per_dir.name}: {exc}; Q over the last half of the run", flush=True)
+        pa = ssh.analyze_run(per_dir, window=(PERIODIC["t_end"] / 2, PERIODIC["t_end"]))
+        per_window = "no steady state: the last half of the run"
     ssh.write_analysis(pa, per_dir)
     q_per = pa.record["flow_rate"]["Q_particles_per_s"]
     q_open = r["inflow"]["Q_achieved"]
@@ -82,11 +88,17 @@ def main(argv: list[str] | None = None) -> int:
                         "v_surface": wa.record["flowing_layer"]["v_surface_m_per_s"],
                         "figure": str(wave_dir / "analysis" / "waves.png")},
               "open": r, "periodic": {"phi": phi, "Q_per": q_per, "run": str(per_dir),
-                                      "h_d": pa.record["flowing_thickness"]["h_d"]},
+                                      "h_d": pa.record["flowing_thickness"]["h_d"], "window": per_window},
               "Q_per_over_Q": ratio.value, "relaxation": relaxation(a, OPEN["t_inflow"]),
               "thesis": THESIS, "engine": args.engine}
     if args.sweep:
         result["sweep"] = sweep_summary(args.sweep, args.out / "ssh_open_phi_vs_Q.png")
+    # The run's figures the page shows, beside it (the run directories live under --work).
+    for src, name in ((open_dir / "analysis" / "heap_growth.png", "ssh_open_heap_growth.png"),
+                      (open_dir / "analysis" / "grains_in_channel.png", "ssh_open_grains_in_channel.png"),
+                      (wave_dir / "analysis" / "waves.png", "ssh_open_waves.png")):
+        if src.is_file():
+            atomic_write_bytes(args.out / name, src.read_bytes())
     atomic_write_text(args.out / "ssh_open.json", json.dumps(result, indent=2, default=float) + "\n")
     atomic_write_text(args.out / "ssh_open.md", report(result))
     print(report(result))
@@ -134,7 +146,7 @@ def report(res: dict[str, Any]) -> str:
         f"| φ from the free surface's slope (°) | {p['from_surface']:.2f} ± {p['from_surface_err']:.2f} | |",
         f"| h (d), h/W | {fl['h_mean_d']:.2f}, {fl['h_over_W']:.2f} | |",
         f"| h along x, largest deviation | {100 * fl['h_max_rel_dev']:.0f} % | uniform (Fig. 5.16) |",
-        f"| grains in the channel, steady | {r['N_steady']:.0f} | rises then saturates (Fig. 5.15) |",
+        f"| grains in the channel, steady | {r['N_steady']:.0f} (`ssh_open_grains_in_channel.png`) | rises then saturates (Fig. 5.15) |",
     ]
     if fit:
         lines += [
@@ -144,7 +156,8 @@ def report(res: dict[str, Any]) -> str:
             f"| BCRE angle θ + arctan(2A∞/L²) (°) | {fit['phi_bcre']:.2f} | |",
         ]
     lines += [
-        f"| periodic cell at φ = {per['phi']:g}°: Q_per (grains/s) | {per['Q_per']:.5g} (h = {per['h_d']:.2f} d) | 9400 at 59° |",
+        f"| periodic cell at φ = {per['phi']:g}°: Q_per (grains/s) | {per['Q_per']:.5g} (h = {per['h_d']:.2f} d; "
+        f"{per.get('window', 'steady window')}) | 9400 at 59° |",
         f"| Q_per/Q | {res['Q_per_over_Q']:.3f} | 9400/9000 = {9400 / 9000:.3f} |",
     ]
     if rel:
@@ -157,7 +170,7 @@ def report(res: dict[str, Any]) -> str:
             "",
             f"Traffic waves (§5.3.6), a small channel (W = 4d, L = 32d, Q = 4000 grains/s, θ = 45°, "
             f"φ1 = {w['phi1']:.1f}°) dumped every {1000 * wr['dump_dt_s']:.0f} ms over its steady "
-            f"window ({wr['frames']} frames): δH(x, t) in `{Path(w['figure']).name}` of that run.",
+            f"window ({wr['frames']} frames): δH(x, t) in `ssh_open_waves.png`.",
             "",
             "| | this run | thesis (experiment, W = 5 mm, φ = 45°) |",
             "|---|---|---|",
@@ -189,8 +202,13 @@ def report(res: dict[str, Any]) -> str:
             lines.append(f"| not finished: {', '.join(sw['not_finished'])} | | | | | | | |")
         g, e = f.get("gamma_vs_h"), f.get("ssh_equation")
         if g:
+            gam = [float(r["gamma_per_s"]) for r in sw["rows"]]
+            hs = [float(r["h_d"]) for r in sw["rows"]]
             lines += ["", f"γ = (dγ/dh) h through the origin: dγ/dh = {g['slope_per_s_per_d']:.3f} ± "
-                      f"{g['slope_err']:.3f} s⁻¹ per d over {g['n']} runs (§5.3.5: γ ∝ h, slope independent of W)."]
+                      f"{g['slope_err']:.3f} s⁻¹ per d over {g['n']} runs (§5.3.5: γ ∝ h, slope independent "
+                      f"of W). But γ spans only {min(gam):.2f}–{max(gam):.2f} s⁻¹ while h spans "
+                      f"{min(hs):.1f}–{max(hs):.1f} d: in channels this short the growth rate barely "
+                      "depends on h, so this slope does not confirm the thesis's proportionality."]
         if e:
             lines += [f"SSH equation on these open runs (tan φ1 against h/W): μ_i = {e['mu_i']:.2f} ± "
                       f"{e['mu_i_err']:.2f}, μ_w = {e['mu_w']:.2f} ± {e['mu_w_err']:.2f}, r² = {e['r2']:.2f}."]
