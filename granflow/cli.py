@@ -116,47 +116,35 @@ def _window(text: str | None) -> tuple[float, float] | None:
     return t0, t1
 
 
+#: experiment -> (module of granflow.postproc with analyze_run/write_analysis/summary, the
+#: options its analyze_run takes)
+ANALYSES = {
+    "ssh-periodic": ("ssh", ("window", "steady_tol")),  # §5.2.2, ch. 6
+    "ssh-open": ("ssh_open", ("window", "steady_tol")),  # §5.2.1, §5.3
+    "supported-periodic": ("supported", ("window",)),  # ch. 7
+    "supported-open": ("jam_front", ()),  # §7.1
+    "avalanche": ("runout", ()),  # §7.4.3
+}
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from granflow.postproc import ssh
+    import importlib
 
-    if templater.load_run(args.run_dir)["experiment"] == "ssh-open":  # §5.2.1, §5.3
-        from granflow.postproc import ssh_open
-
-        a4 = ssh_open.analyze_run(args.run_dir, window=_window(args.window), steady_tol=args.steady_tol)
-        out = ssh_open.write_analysis(a4, args.run_dir, plots=not args.no_plots)
-        print(f"{args.run_dir}: {ssh_open.summary(a4)}\n  wrote {out}/")
-        return 0
-    if templater.load_run(args.run_dir)["experiment"] in ("avalanche", "supported-open"):
-        if templater.load_run(args.run_dir)["experiment"] == "avalanche":  # §7.4.3
-            from granflow.postproc import runout as mod
-        else:  # the open supported channel, §7.1
-            from granflow.postproc import jam_front as mod
-        a3 = mod.analyze_run(args.run_dir)
-        out = mod.write_analysis(a3, args.run_dir, plots=not args.no_plots)
-        print(f"{args.run_dir}: {mod.summary(a3)}\n  wrote {out}/")
-        return 0
-    if templater.load_run(args.run_dir)["experiment"] == "supported-periodic":
-        from granflow.postproc import supported  # 2D supported flows (thesis ch. 7)
-
-        a2 = supported.analyze_run(args.run_dir, window=_window(args.window))
-        out = supported.write_analysis(a2, args.run_dir, plots=not args.no_plots)
-        print(f"{args.run_dir}: {supported.summary(a2)}\n  wrote {out}/")
-        return 0
-    a = ssh.analyze_run(args.run_dir, window=_window(args.window), steady_tol=args.steady_tol)
-    out = ssh.write_analysis(a, args.run_dir, plots=not args.no_plots)
-    r = a.record
-    h, w = r["flowing_thickness"], r["steady_window"]
-    print(f"{args.run_dir}: steady window t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s "
-          f"({w['frames']} frames)")
-    print(f"  Q = {r['flow_rate']['Q_particles_per_s']:.4g} grains/s, free surface "
-          f"{r['free_surface_d']:.1f} d, h = {h['h_d']:.2f} d (h/W = {h['h_over_W']:.3f}), "
-          f"V_mid/V_surface = {r['localisation_ratio']:.3g}")
-    if r["packing_fit"]:
-        pf = r["packing_fit"]
-        print(f"  nu0 = {pf['nu0']:.3f} ± {pf['nu0_err']:.3f}, lambda = {pf['lambda_d']:.2f} ± "
-              f"{pf['lambda_err_d']:.2f} d (lambda/W = {pf['lambda_over_W']:.2f}), "
-              f"n_c in the heap = {r['contacts_per_grain_heap']:.2f}")
-    print(f"  wrote {out}/")
+    experiment = templater.load_run(args.run_dir)["experiment"]
+    if experiment not in ANALYSES:
+        raise params_mod.ParameterError(
+            f"{args.run_dir}: no analysis for experiment {experiment} (analyses: {', '.join(ANALYSES)}; "
+            "validation runs: granflow validate)")
+    name, accepted = ANALYSES[experiment]
+    given = {"window": _window(args.window), "steady_tol": args.steady_tol}
+    for option, value in given.items():
+        if value is not None and option not in accepted:
+            raise params_mod.ParameterError(
+                f"--{option.replace('_', '-')} does not apply to the {experiment} analysis")
+    mod = importlib.import_module(f"granflow.postproc.{name}")
+    a = mod.analyze_run(args.run_dir, **{k: v for k, v in given.items() if k in accepted})
+    out = mod.write_analysis(a, args.run_dir, plots=not args.no_plots)
+    print(f"{args.run_dir}: {mod.summary(a)}\n  wrote {out}/")
     return 0
 
 
@@ -230,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--keep", metavar="DIR", help="keep the validation runs in DIR")
     s.set_defaults(func=cmd_validate)
 
-    s = sub.add_parser("analyze", help="profiles, h, ν fit, Q of a finished ssh-periodic run")
+    s = sub.add_parser("analyze", help="analyse a finished flow run (ssh-periodic, ssh-open, supported-periodic, supported-open, avalanche)")
     s.add_argument("run_dir")
     s.add_argument("--window", metavar="T0:T1", help="average over this time window (s) "
                    "instead of the detected steady window")

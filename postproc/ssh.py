@@ -245,3 +245,21 @@ def write_analysis(a: SSHAnalysis, run_dir: str | Path, *, plots: bool = True) -
         from . import plots as plots_mod
         plots_mod.ssh_figures(a, out)
     return out
+
+
+def summary(a: SSHAnalysis) -> str:
+    """A few lines for the terminal."""
+    r = a.record
+    h, w = r["flowing_thickness"], r["steady_window"]
+    lines = [
+        f"steady window t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s ({w['frames']} frames)",
+        f"Q = {r['flow_rate']['Q_particles_per_s']:.4g} grains/s, free surface {r['free_surface_d']:.1f} d, "
+        f"h = {h['h_d']:.2f} d (h/W = {h['h_over_W']:.3f}), V_mid/V_surface = {r['localisation_ratio']:.3g}",
+    ]
+    if r["packing_fit"]:
+        pf = r["packing_fit"]
+        lines.append(f"nu0 = {pf['nu0']:.3f} ± {pf['nu0_err']:.3f}, lambda = {pf['lambda_d']:.2f} ± "
+                     f"{pf['lambda_err_d']:.2f} d (lambda/W = {pf['lambda_over_W']:.2f}), "
+                     f"n_c in the heap = {r['contacts_per_grain_heap']:.2f}")
+    return "\n  ".join(lines)
+
