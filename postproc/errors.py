@@ -1,5 +1,6 @@
 """Errors and preconditions of the analyses, importable without numpy/scipy (the CLI
-catches the errors), and the provenance every analysis record starts with."""
+catches the errors), the provenance every analysis record starts with, and the writer of a
+run's ``analysis/`` folder."""
 
 
 class AnalysisError(ValueError):
@@ -41,3 +42,26 @@ def provenance(rec: dict, run: dict) -> dict:
         "derived": rec["derived"],
         "run": {k: run.get(k) for k in RUN_FIELDS},
     }
+
+
+#: The folder of a run directory that its analysis writes.
+ANALYSIS_DIR = "analysis"
+
+
+def write_outputs(run_dir, record: dict, tables: dict, figures=None):
+    """Write ``run_dir/analysis/``: ``analysis.json`` (``record``), one CSV per entry of
+    ``tables`` (file name -> columns, :func:`granflow.io.columns_csv`), each atomically, then
+    ``figures(out_dir)`` if given; returns the folder."""
+    import json
+    from pathlib import Path
+
+    from granflow.io import atomic_write_text, columns_csv
+
+    out = Path(run_dir) / ANALYSIS_DIR
+    out.mkdir(exist_ok=True)
+    atomic_write_text(out / "analysis.json", json.dumps(record, indent=2, default=float) + "\n")
+    for name, columns in tables.items():
+        atomic_write_text(out / name, columns_csv(columns))
+    if figures is not None:
+        figures(out)
+    return out

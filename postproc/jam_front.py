@@ -26,7 +26,6 @@ downstream half (:func:`granflow.postproc.supported.classify_profile` on its ν(
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,11 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from granflow.io import atomic_write_text, columns_csv
-
 from . import supported
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run, provenance
+from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
+from .errors import AnalysisError, load_finished_run, provenance, write_outputs
 from .series import read_series
 
 __all__ = [
@@ -48,7 +46,6 @@ __all__ = [
 ]
 
 EXPERIMENT = "supported-open"
-ANALYSIS_DIR = "analysis"
 #: A bin is jammed when its mean V_x is below this fraction of V0.
 FRONT_FRAC = 0.2
 #: Bin width along x, in d (h0 = 10 d: about 50 grains per bin in a dense plug).
@@ -260,14 +257,8 @@ def _d(x: float, d: float) -> float | None:
 def write_analysis(a: JamAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """analysis/analysis.json, front.csv (x_f(t)), counts.csv and (``plots``) the x–t map of
     ⟨V_x⟩/V0 with x_f(t), each written atomically."""
-    out = Path(run_dir) / ANALYSIS_DIR
-    out.mkdir(exist_ok=True)
-    atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
-    atomic_write_text(out / "front.csv", columns_csv(a.front))
-    atomic_write_text(out / "counts.csv", columns_csv(a.series))
-    if plots:
-        _figure(a, out)
-    return out
+    return write_outputs(run_dir, a.record, {"front.csv": a.front, "counts.csv": a.series},
+                         (lambda out: _figure(a, out)) if plots else None)
 
 
 def summary(a: JamAnalysis) -> str:

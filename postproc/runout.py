@@ -35,7 +35,8 @@ import numpy as np
 from granflow.io import atomic_write_text, columns_csv
 
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run, provenance
+from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
+from .errors import AnalysisError, load_finished_run, provenance, write_outputs
 from .series import read_series
 
 __all__ = [
@@ -44,7 +45,6 @@ __all__ = [
     "AnalysisError",
 ]
 
-ANALYSIS_DIR = "analysis"
 EXPERIMENT = "avalanche"
 #: Quantile of the final x taken as the deposit's front for α_q (our addition: L_max is set
 #: by single grains that roll on over the rough plane, and by the plane's end if they reach it).
@@ -266,13 +266,8 @@ def analyze_run(run_dir: str | Path) -> RunoutAnalysis:
 
 def write_analysis(a: RunoutAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """analysis/analysis.json, series.csv and (``plots``) runout.png, v_mean.png, atomically."""
-    out = Path(run_dir) / ANALYSIS_DIR
-    out.mkdir(exist_ok=True)
-    atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
-    atomic_write_text(out / "series.csv", columns_csv(a.series))
-    if plots:
-        _figures(a, out)
-    return out
+    return write_outputs(run_dir, a.record, {"series.csv": a.series},
+                         (lambda out: _figures(a, out)) if plots else None)
 
 
 def summary(a: RunoutAnalysis) -> str:

@@ -15,7 +15,6 @@ reads the run directory, accumulates over frames and assembles the record.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,14 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from granflow.io import atomic_write_text, columns_csv
-
 from . import fits, profiles, steady
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run, provenance
+from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
+from .errors import AnalysisError, load_finished_run, provenance, write_outputs
 from .series import read_series
 
-ANALYSIS_DIR = "analysis"
 #: Profile slab widths, in d: structure (ν) on d/10 slabs (§4.2.1), the rest on d/2.
 FINE_BIN_D, COARSE_BIN_D, Z_BIN_D = 0.1, 0.5, 0.25
 #: Relative tolerance of the plateau test on kinetic energy and Q.
@@ -235,16 +232,10 @@ def _on(mask: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 def write_analysis(a: SSHAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """Write analysis/analysis.json, the profile CSVs and the figures; returns the folder."""
-    out = Path(run_dir) / ANALYSIS_DIR
-    out.mkdir(exist_ok=True)
-    atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
-    atomic_write_text(out / "profiles.csv", columns_csv(a.profiles_y))
-    atomic_write_text(out / "packing_fine.csv", columns_csv(a.packing_fine))
-    atomic_write_text(out / "profiles_z.csv", columns_csv(a.profiles_z))
-    if plots:
-        from . import plots as plots_mod
-        plots_mod.ssh_figures(a, out)
-    return out
+    from . import plots as plots_mod
+
+    tables = {"profiles.csv": a.profiles_y, "packing_fine.csv": a.packing_fine, "profiles_z.csv": a.profiles_z}
+    return write_outputs(run_dir, a.record, tables, (lambda out: plots_mod.ssh_figures(a, out)) if plots else None)
 
 
 def summary(a: SSHAnalysis) -> str:

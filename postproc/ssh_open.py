@@ -25,7 +25,6 @@ and the figures, each atomically. The pure pieces live in :mod:`channel`.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,15 +32,14 @@ from typing import Any
 
 import numpy as np
 
-from granflow.io import atomic_write_text, columns_csv
 from granflow.run_checks import inflow_rate
 
 from . import channel, profiles, steady
 from .dump import iter_frames
-from .errors import AnalysisError, load_finished_run, provenance
+from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
+from .errors import AnalysisError, load_finished_run, provenance, write_outputs
 from .series import read_series
 
-ANALYSIS_DIR = "analysis"
 #: The uniform part of the channel starts this many d past the jet's end (the thesis's
 #: transition zone between the feeding and the established flow, §5.1.1 Fig. 5.5) ...
 TRANSITION_D = 5.0
@@ -245,16 +243,11 @@ def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = Non
 
 def write_analysis(a: OpenAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """Write analysis/analysis.json, series.csv, along_x.csv, surface.csv and the figures."""
-    out = Path(run_dir) / ANALYSIS_DIR
-    out.mkdir(exist_ok=True)
-    atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
-    atomic_write_text(out / "series.csv", columns_csv(a.series))
-    atomic_write_text(out / "along_x.csv", columns_csv(a.along_x))
-    atomic_write_text(out / "surface.csv", columns_csv(a.surface))
-    if plots:
-        from . import plots_channel
-        plots_channel.open_run_figures(a, out)
-    return out
+    from . import plots_channel
+
+    tables = {"series.csv": a.series, "along_x.csv": a.along_x, "surface.csv": a.surface}
+    return write_outputs(run_dir, a.record, tables,
+                         (lambda out: plots_channel.open_run_figures(a, out)) if plots else None)
 
 
 def summary(a: OpenAnalysis) -> str:

@@ -26,7 +26,6 @@ Pure functions (numpy in, numbers / arrays / frozen dataclasses out):
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,12 +35,11 @@ import numpy as np
 from scipy.integrate import cumulative_trapezoid
 from scipy.spatial import cKDTree
 
-from granflow.io import atomic_write_text, columns_csv
-
 from . import profiles
 from .dump import iter_frames
 from .series import read_series
-from .errors import AnalysisError, load_finished_run, provenance
+from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
+from .errors import AnalysisError, load_finished_run, provenance, write_outputs
 
 __all__ = [
     "NU_C", "DENSE_NU", "STRIP_D", "H_DENSE_D", "PLUG_MIN_D", "PSI6_CUTOFF",
@@ -71,7 +69,6 @@ PSI6_CUTOFF = 1.1
 LINEAR_HALVES_TOL = 0.25
 LINEAR_R2 = 0.95
 
-ANALYSIS_DIR = "analysis"
 
 
 # --------------------------------------------------------------------------------------
@@ -701,17 +698,11 @@ def _psi_backend() -> str:
 def write_analysis(a: SupportedAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """analysis/analysis.json, series.csv, frames.csv (h_c(t), regime), profiles.csv and
     the figures (h_c(t), V_x(t), E_c(D) with the fit, profiles), each written atomically."""
-    out = Path(run_dir) / ANALYSIS_DIR
-    out.mkdir(exist_ok=True)
-    atomic_write_text(out / "analysis.json", json.dumps(a.record, indent=2, default=float) + "\n")
-    atomic_write_text(out / "series.csv", columns_csv(a.series))
-    atomic_write_text(out / "frames.csv", columns_csv(a.frames))
-    atomic_write_text(out / "profiles.csv", columns_csv(a.profiles))
-    if plots:
-        from . import plots_2d
+    from . import plots_2d
 
-        plots_2d.supported_figures(a, out)
-    return out
+    tables = {"series.csv": a.series, "frames.csv": a.frames, "profiles.csv": a.profiles}
+    return write_outputs(run_dir, a.record, tables,
+                         (lambda out: plots_2d.supported_figures(a, out)) if plots else None)
 
 
 def summary(a: SupportedAnalysis) -> str:
