@@ -46,6 +46,23 @@ def _shade(ax, rec: dict) -> None:
         ax.axvspan(w["t_start_s"], w["t_end_s"], color="tab:red", alpha=0.08, label="fit window")
 
 
+def _fit_figure(x, y, sel, label, line, xlabel: str, ylabel: str, residual_label: str):
+    """Data against x over a panel of its residuals from a straight-line fit on ``sel``
+    (``line``: slope, intercept, legend text; None draws the data alone)."""
+    fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    ax[0].plot(x, y, "-", lw=1, label=label)
+    if line:
+        slope, intercept, text = line
+        fitted = slope * x[sel] + intercept
+        ax[0].plot(x[sel], fitted, "r--", label=text)
+        ax[1].plot(x[sel], y[sel] - fitted, "-", lw=0.8)
+        ax[1].axhline(0, color="k", lw=0.5)
+    ax[0].set_ylabel(ylabel)
+    ax[1].set_xlabel(xlabel)
+    ax[1].set_ylabel(residual_label)
+    return fig, ax
+
+
 def supported_figures(a: "SupportedAnalysis", out: Path) -> list[Path]:
     """h_c.png, V_x.png, E_c_D.png, profiles.png, nu_map.png in ``out``."""
     rec, s, fr, p = a.record, a.series, a.frames, a.profiles
@@ -68,43 +85,31 @@ def supported_figures(a: "SupportedAnalysis", out: Path) -> list[Path]:
     ax.legend(fontsize=8)
     paths.append(_save(fig, out / "h_c.png"))
 
-    # V_x(t) with the sliding-block line (fig. 7.9b / 7.11)
-    fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    ax[0].plot(s["t_s"], s["V_x_m_per_s"], "-", lw=1, label="⟨V_x⟩")
+    # V_x(t) with the sliding-block line (fig. 7.9b / 7.11), E_c(D) with its fit (fig. 7.12)
+    sel = None
     if fit:
-        fw, vl = fit["window"], fit["velocity_line"]
-        t = s["t_s"]
-        sel = (t >= fw["t_start_s"]) & (t <= fw["t_end_s"])
-        line = vl["slope_m_per_s2"] * t[sel] + vl["intercept_m_per_s"]
-        ax[0].plot(t[sel], line, "r--",
-                   label=f"fit: μ = {fit['mu_from_velocity']:.3f} ± {fit['mu_from_velocity_err']:.3f}")
-        ax[1].plot(t[sel], s["V_x_m_per_s"][sel] - line, "-", lw=0.8)
-        ax[1].axhline(0, color="k", lw=0.5)
+        fw = fit["window"]
+        sel = (s["t_s"] >= fw["t_start_s"]) & (s["t_s"] <= fw["t_end_s"])
+    vl, el = (fit["velocity_line"], fit["energy_line"]) if fit else (None, None)
+    fig, ax = _fit_figure(
+        s["t_s"], s["V_x_m_per_s"], sel, "⟨V_x⟩",
+        vl and (vl["slope_m_per_s2"], vl["intercept_m_per_s"],
+                f"fit: μ = {fit['mu_from_velocity']:.3f} ± {fit['mu_from_velocity_err']:.3f}"),
+        "t (s)", "⟨V_x⟩ (m/s)", "residual (m/s)")
     _shade(ax[0], rec)
-    ax[0].set_ylabel("⟨V_x⟩ (m/s)")
     ax[0].legend(fontsize=8)
     ax[0].set_title(_title(rec), fontsize=8)
-    ax[1].set_xlabel("t (s)")
-    ax[1].set_ylabel("residual (m/s)")
     paths.append(_save(fig, out / "V_x.png"))
 
-    # E_c(D) with the fit (fig. 7.12)
-    fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    ax[0].plot(s["D_d"], s["Ec_over_mgd"], "-", lw=1, label="E_c / (m g d)")
+    fig, ax = _fit_figure(
+        s["D_d"], s["Ec_over_mgd"], sel, "E_c / (m g d)",
+        el and (el["slope_Ec_over_mgd_per_D_over_d"], el["intercept_Ec_over_mgd"],
+                f"fit: μ_eff = {fit['mu_eff']:.3f} ± {fit['mu_eff_err']:.3f}"),
+        "D / d", "E_c / (m g d)", "residual")
     if fit:
-        fw, el = fit["window"], fit["energy_line"]
-        D = s["D_d"]
-        sel = (s["t_s"] >= fw["t_start_s"]) & (s["t_s"] <= fw["t_end_s"])
-        line = el["slope_Ec_over_mgd_per_D_over_d"] * D[sel] + el["intercept_Ec_over_mgd"]
-        ax[0].plot(D[sel], line, "r--", label=f"fit: μ_eff = {fit['mu_eff']:.3f} ± {fit['mu_eff_err']:.3f}")
-        ax[1].plot(D[sel], s["Ec_over_mgd"][sel] - line, "-", lw=0.8)
-        ax[1].axhline(0, color="k", lw=0.5)
         ax[0].axvspan(fw["D_start_d"], fw["D_end_d"], color="tab:red", alpha=0.08, label="fit window")
-    ax[0].set_ylabel("E_c / (m g d)")
     ax[0].legend(fontsize=8)
     ax[0].set_title(_title(rec), fontsize=8)
-    ax[1].set_xlabel("D / d")
-    ax[1].set_ylabel("residual")
     paths.append(_save(fig, out / "E_c_D.png"))
 
     # Profiles across the flow (fig. 7.8)
