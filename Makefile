@@ -6,7 +6,7 @@ ENGINE ?= lammps
 NP     ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help setup engines demo validate validate-both test bench ssh open reproduce-ssh reproduce-open reproduce-avalanche clean
+.PHONY: help setup engines wheel-check demo validate validate-both test bench ssh open reproduce-ssh reproduce-open reproduce-avalanche clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -21,8 +21,11 @@ setup: $(BIN)/granflow  ## create .venv with granflow, the LAMMPS wheel and MPIC
 
 engines:  ## install LIGGGHTS from Debian when running as root and it is missing
 	@if ! command -v liggghts >/dev/null; then \
-	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liggghts; \
-	  else echo "LIGGGHTS missing: sudo apt-get install liggghts (its tests will be skipped)"; fi; fi
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends liggghts openmpi-bin; \
+	  else echo "LIGGGHTS missing: sudo apt-get install --no-install-recommends liggghts (its tests will be skipped)"; fi; fi
+
+wheel-check:  ## build the sdist and a wheel from it, install it in a fresh venv, run granflow from outside the tree
+	bash .ci/wheel_smoke.sh $(PYTHON)
 
 demo: setup  ## the main job: validate the contact model on the embedded LAMMPS and print the table
 	$(BIN)/granflow validate --engine lammps --production-dt

@@ -29,8 +29,23 @@ def _guard(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Name
 
 @_guard
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from granflow import sweeps as examples
+
     from .sweep import make_campaign
 
+    if args.list:
+        for name in examples.names():
+            print(name)
+        return 0
+    if (args.sweep is None) == (args.example is None):
+        raise CampaignError("give a sweep file or --example NAME (granflow sweep --list)")
+    if args.output is None:
+        raise CampaignError("-o/--output CAMPAIGN_DIR is required")
+    if args.example is not None:
+        try:
+            args.sweep = str(examples.path(args.example))
+        except KeyError as exc:
+            raise CampaignError(exc.args[0]) from None
     res = make_campaign(args.sweep, args.output)
     total = len(res.added) + len(res.existing)
     print(f"campaign {res.campaign_dir}: {total} points in {args.sweep}: {len(res.added)} new, "
@@ -127,8 +142,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Expand SWEEP.toml (experiment, engine, [base], [axes], mode, np) "
                        "into CAMPAIGN/runs/<point>/ and CAMPAIGN/campaign.json. Every point is "
                        "validated first; running it again adds only the missing points.")
-    s.add_argument("sweep", help="the sweep file (TOML)")
-    s.add_argument("-o", "--output", required=True, metavar="CAMPAIGN_DIR",
+    s.add_argument("sweep", nargs="?", help="the sweep file (TOML)")
+    s.add_argument("--example", metavar="NAME",
+                   help="an example sweep shipped with granflow instead of a file (see --list)")
+    s.add_argument("--list", action="store_true", help="list the example sweeps and stop")
+    s.add_argument("-o", "--output", metavar="CAMPAIGN_DIR",
                    help="campaign directory (created, or extended)")
     s.set_defaults(func=cmd_sweep)
 
