@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import shlex
 import shutil
 import sys
 from importlib import metadata
@@ -29,7 +30,7 @@ def _mpich_lib_dir() -> Path | None:
         return None
     for f in files:
         if f.name.startswith("libmpi.so"):
-            return Path(f.locate()).parent
+            return Path(f.locate()).resolve().parent
     return None
 
 
@@ -47,18 +48,32 @@ def _bin_dir() -> Path:
     return Path(sys.executable).parent
 
 
-def engine_env(engine: str) -> dict[str, str]:
-    """The environment to start ``engine`` in."""
-    env = dict(os.environ)
+def engine_env_added(engine: str) -> dict[str, str]:
+    """The variables granflow sets (or changes) in the environment ``engine`` starts in."""
+    added: dict[str, str] = {}
     if engine == "lammps":
         lib = _mpich_lib_dir()
         if lib is None:
             raise EngineNotFound("the mpich wheel is missing (LAMMPS needs libmpi.so.12): pip install mpich")
-        env["LD_LIBRARY_PATH"] = os.pathsep.join(
-            p for p in (str(lib), env.get("LD_LIBRARY_PATH", "")) if p
+        added["LD_LIBRARY_PATH"] = os.pathsep.join(
+            p for p in (str(lib), os.environ.get("LD_LIBRARY_PATH", "")) if p
         )
-        env.setdefault("OMP_NUM_THREADS", "1")
-    return env
+        if "OMP_NUM_THREADS" not in os.environ:
+            added["OMP_NUM_THREADS"] = "1"
+    return added
+
+
+def engine_env(engine: str) -> dict[str, str]:
+    """The environment to start ``engine`` in."""
+    return {**os.environ, **engine_env_added(engine)}
+
+
+def shell_command(cmd: list[str], added: dict[str, str]) -> str:
+    """``cmd`` as one shell line that runs as is when pasted: ``env VAR=... argv...``."""
+    argv = shlex.join(cmd)
+    if not added:
+        return argv
+    return "env " + " ".join(shlex.quote(f"{k}={v}") for k, v in added.items()) + " " + argv
 
 
 def engine_command(engine: str, deck: str, log: str, np: int = 1) -> list[str]:

@@ -268,6 +268,6 @@ def test_failed_point_is_retried_only_when_asked(tmp_path):
     assert run_json(out, "e_n=0.6__N=40")["state"] == "completed"
     assert (out / "runs" / "e_n=0.6__N=30" / "run.json").read_bytes() == before
     assert sorted(p.name for p in (out / "runs" / "e_n=0.6__N=40").iterdir()) == [
-        templater.dump_path(out / "runs" / "e_n=0.6__N=40").name, "in.lammps", "log.lammps",
-        "params.json", "restart", "run.json"]
+        templater.dump_path(out / "runs" / "e_n=0.6__N=40").name, "experiment.toml", "in.lammps",
+        "log.lammps", "params.json", "restart", "run.json"]
     assert [s.state for s in ST.statuses(out)] == ["done", "done"]

@@ -6,6 +6,10 @@ is chosen by :func:`granflow.campaign.status.select`: pending, interrupted and c
 points (resumed when they have restart files, else rerun after removing what the previous
 attempt wrote), failed ones only with ``retry_failed``; never a completed one.
 
+A run directory that some process holds (its ``.granflow.lock``: an orphaned run of a
+launch that was killed, a ``granflow run`` started by hand) takes one of the ``-j`` slots
+until it is released, and no job is started in it.
+
 Ctrl-C or SIGTERM stops the launch: no new job starts, every running ``granflow run`` gets
 SIGTERM (it stops its engine and writes run.json 'interrupted'), and the launcher waits
 for them before it returns. Launching again finishes the campaign.
@@ -25,7 +29,7 @@ from typing import Any, TextIO
 
 from tqdm import tqdm
 
-from granflow import runner
+from granflow import rundir_lock, runner
 
 from . import slurm as slurm_mod
 from . import status as status_mod
@@ -35,6 +39,8 @@ from .sweep import CampaignError
 LOG_DIR = "logs"
 #: Seconds a stopped ``granflow run`` gets to write its record before it is killed.
 STOP_GRACE = 60.0
+#: Seconds between two looks at which run directories other processes hold.
+BUSY_POLL = 0.5
 
 
 @dataclass
@@ -55,6 +61,25 @@ class _Job:
     proc: subprocess.Popen
     log: TextIO
     t0: float
+
+
+class _Elsewhere:
+    """The campaign's run directories held by processes this launch did not start."""
+
+    def __init__(self, campaign_dir: Path, campaign: dict[str, Any]):
+        self.dirs = {p["name"]: campaign_dir / p["run_dir"] for p in campaign["points"]}
+        self.held: set[str] = set()
+        self.t = -BUSY_POLL
+
+    def count(self, mine: set[str]) -> int:
+        if time.monotonic() - self.t >= BUSY_POLL:
+            self.held = {n for n, d in self.dirs.items()
+                         if n not in mine and rundir_lock.is_locked(d)}
+            self.t = time.monotonic()
+        return len(self.held - mine)
+
+    def refresh(self) -> None:
+        self.t = -BUSY_POLL
 
 
 def default_jobs(np: int) -> int:
@@ -125,10 +150,25 @@ def _run_all(campaign_dir: Path, campaign: dict[str, Any], todo: list[status_mod
         if echo:
             bar.write(text) if not bar.disable else print(text, flush=True)
 
+    elsewhere = _Elsewhere(campaign_dir, campaign)
+    waiting_said = False
     try:
         while queue or running:
-            while queue and len(running) < jobs and not stop:
+            while queue and not stop:
+                held = elsewhere.count({job.name for job in running})
+                if len(running) + held >= jobs:
+                    if held and not waiting_said:
+                        say(f"waiting      {held} run(s) not started by this launch hold their "
+                            "run directories (an earlier launch's?); each takes a slot")
+                        waiting_said = True
+                    break
                 st = queue.pop(0)
+                busy = rundir_lock.holder(campaign_dir / st.run_dir)
+                if busy is not None:  # taken since the launch looked
+                    result.skipped[st.name] = f"running: {rundir_lock.holder_text(busy)}"
+                    say(f"skipped      {st.name}: in use by {rundir_lock.holder_text(busy)}")
+                    elsewhere.refresh()
+                    continue
                 if st.action == "run":
                     status_mod.clean_outputs(campaign_dir, campaign, st.name)
                 cmd = [*granflow, "run", str(campaign_dir / st.run_dir), "--np", str(np), "-q"]

@@ -7,7 +7,8 @@ state          meaning                                                     launc
 =============  ==========================================================  ===========
 pending        never run (no run.json)                                     runs it
 queued         its Slurm task waits (PENDING, ...)                         leaves it
-running        its Slurm task runs, or its local ``granflow run`` is alive  leaves it
+running        its Slurm task runs, or a process holds its run directory   leaves it
+               (``.granflow.lock``), or its local ``granflow run`` is alive
 done           run.json says completed                                     leaves it
 interrupted    run.json says interrupted (Ctrl-C, kill), or says running   resumes it
                but its process is gone
@@ -18,7 +19,8 @@ failed         run.json says failed (reason: its ERROR lines), or the      only 
 
 "Resumes" means ``granflow run --resume`` when the run has restart files, else a fresh
 run after removing what the previous attempt wrote (everything in the run directory but
-its inputs: params.json and the deck). A completed run is never touched.
+its inputs: params.json, the deck, the experiment file, the lock file). A completed run,
+or one whose directory a process holds, is never touched.
 
 Slurm is asked only about the tasks a point was last submitted to (recorded in
 campaign.json): ``squeue -h -t all -j JOBID --array -o "%i %T %r"``, then
@@ -38,7 +40,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from granflow import runner
+from granflow import rundir_lock, runner
 from granflow.decks import templater
 
 from . import slurm as slurm_mod
@@ -176,6 +178,9 @@ def classify(campaign_dir: Path, campaign: dict[str, Any], point: dict[str, Any]
     elif task is not None and task.state in slurm_mod.ACTIVE:
         st.state = "queued" if task.state in slurm_mod.QUEUED else "running"
         st.reason = task.state + (f" ({task.reason})" if task.reason not in ("", "None") else "")
+    elif (busy := rundir_lock.holder(run_dir)) is not None:  # a process holds its lock
+        st.state = "running"
+        st.reason = rundir_lock.holder_text(busy)
     elif rstate == "running" and _process_alive(rec):
         st.state = "running"
         st.reason = f"granflow run pid {rec['pid']} on {rec.get('host')}"
@@ -258,8 +263,14 @@ def clean_outputs(campaign_dir: Path, campaign: dict[str, Any], name: str) -> li
     rec, _ = _read_run(run_dir)
     if rec and rec.get("state") == "completed":
         raise CampaignError(f"{run_dir}: completed; refusing to clean it")
+    busy = rundir_lock.holder(run_dir)
+    if busy is not None:
+        raise CampaignError(f"{run_dir}: refusing to clean it: {rundir_lock.describe(busy)}")
     params = templater.load_run(run_dir)
-    keep = set(point.get("inputs") or []) | {templater.PARAMS_FILE, params["deck"]}
+    keep = set(point.get("inputs") or []) | {templater.PARAMS_FILE, params["deck"],
+                                             rundir_lock.LOCK_FILE}
+    if params.get("experiment_file"):
+        keep.add(params["experiment_file"])
     removed = []
     for entry in sorted(run_dir.iterdir()):
         if entry.name in keep:
