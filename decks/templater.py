@@ -7,15 +7,17 @@ text that reads back to the same double (filter ``num``), so both engines see
 bit-identical parameters.
 
 A run directory written by :func:`write_run_dir` holds ``params.json`` (the resolved
-parameters, derived quantities and run plan) and the deck ``in.<engine>``, plus the input
-files an experiment's recipe asks for (:func:`input_files`: wall meshes as ASCII STL, a
+parameters, derived quantities, run plan and the deck's sha256), the deck ``in.<engine>``
+and a copy of the experiment file (``experiment.toml``), plus the input files an experiment's recipe asks for (:func:`input_files`: wall meshes as ASCII STL, a
 molecule file for LAMMPS insertion), each validated before anything is written.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from importlib import metadata
@@ -38,6 +40,22 @@ DUMP_FILES = {"text": DUMP_FILE, "binary": DUMP_FILE + ".bin"}
 #: (LAMMPS); LIGGGHTS 3.8's binary dump has no column names, so text there.
 DEFAULT_DUMP_FORMAT = {"lammps": "binary", "liggghts": "text"}
 RESTART_DIR = "restart"
+#: The experiment file, copied into every run directory (a resume or a rerun needs it even
+#: when the run was made from a user's TOML that has since moved or changed).
+EXPERIMENT_FILE = "experiment.toml"
+
+# LAMMPS and LIGGGHTS execute `shell`, `include`, `python`, expand `$x`/`${x}` and continue
+# lines on `&`: every string that reaches a deck from outside the templates is checked
+# against one of these patterns first, so nothing from a user can end a line or add a command.
+#: An experiment name (the stem of its TOML file).
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+#: A file name or relative path the deck reads or writes.
+SAFE_PATH = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}(/[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}){0,7}")
+#: A choice value (``base = "rough"``, ``tangential = "coulomb"``).
+SAFE_WORD = re.compile(r"[A-Za-z0-9_]{1,64}")
+#: Commands no template writes: a rendered deck whose line starts with one is refused.
+_FORBIDDEN_COMMANDS = re.compile(r"^\s*(shell|include|python|plugin|label\s+\S*\s*\$)\b",
+                                 re.MULTILINE)
 
 
 def deck_name(engine: str) -> str:
@@ -89,6 +107,40 @@ def run_plan(p: Params, engine: str | None = None) -> dict[str, Any]:
     return plan
 
 
+def _unsafe(rule: re.Pattern[str], value: object) -> bool:
+    return not (isinstance(value, str) and rule.fullmatch(value))
+
+
+def check_deck_strings(ctx: dict[str, Any]) -> None:
+    """Refuse a render context whose user-reachable strings could inject engine commands.
+
+    The experiment name, every file or folder name (keys ``*_file``, ``*_dir``, the mesh
+    files) and every string parameter value must match :data:`SAFE_NAME`, :data:`SAFE_PATH`
+    or :data:`SAFE_WORD`; the error names the key and the rule.
+    """
+    if _unsafe(SAFE_NAME, ctx.get("experiment")):
+        raise ParameterError(
+            f"experiment name {ctx.get('experiment')!r}: must be 1-64 letters, digits, '_', '.' "
+            "or '-', starting with a letter or digit (it is written into the deck)")
+    for key, value in ctx.items():
+        if value is None:
+            continue
+        if key.endswith(("_file", "_dir")) and _unsafe(SAFE_PATH, value):
+            raise ParameterError(f"{key} = {value!r}: a file name in a deck must be letters, "
+                                 "digits, '_', '.', '-' and '/' only")
+    for name in (ctx.get("mesh_files") or {}).values():
+        if _unsafe(SAFE_PATH, name):
+            raise ParameterError(f"mesh file {name!r}: letters, digits, '_', '.', '-' only")
+
+
+def check_parameter_strings(values: dict[str, Any]) -> None:
+    """Every string parameter value must be a plain word (choices are, once validated)."""
+    for key, value in values.items():
+        if isinstance(value, str) and _unsafe(SAFE_WORD, value):
+            raise ParameterError(f"{key} = {value!r}: a text value must be a plain word "
+                                 "(letters, digits, '_')")
+
+
 def render(p: Params, engine: str, *, restart_file: str | None = None,
            restart_step: int | None = None) -> str:
     """The deck text for ``engine``; with ``restart_file`` a deck that resumes from it.
@@ -120,21 +172,38 @@ def render(p: Params, engine: str, *, restart_file: str | None = None,
         restart_dir=RESTART_DIR,
         dimension=p.experiment.dimension,
     )
-    return template.render(**ctx)
+    check_parameter_strings(p.values)
+    check_deck_strings(ctx)
+    text = template.render(**ctx)
+    bad = _FORBIDDEN_COMMANDS.search(text)
+    if bad:  # a template bug, never a user's input: the checks above stop those
+        raise ParameterError(f"the {engine} deck of {p.experiment.name} would run "
+                             f"{bad.group(0).strip()!r}; refusing to write it")
+    return text
 
 
-def record(p: Params, engine: str) -> dict[str, Any]:
-    """What ``params.json`` holds: parameters, derived values, the run plan, provenance."""
+def sha256_text(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def record(p: Params, engine: str, deck_text: str | None = None) -> dict[str, Any]:
+    """What ``params.json`` holds: parameters, derived values, the run plan, provenance
+    (granflow's version, the experiment file copied beside it, the deck's sha256)."""
     plan = {k: v for k, v in run_plan(p, engine).items() if k in
             ("steps", "dump_every", "dump_file", "thermo_every", "restart_every")}
-    return {
+    rec = {
         **p.as_record(),
         "engine": engine,
         "template": p.experiment.template,
         "deck": deck_name(engine),
         "run": plan,
         "granflow_version": granflow_version(),
+        "experiment_file": EXPERIMENT_FILE,
+        "experiment_source": str(p.experiment.path),
     }
+    if deck_text is not None:
+        rec["deck_sha256"] = sha256_text(deck_text)
+    return rec
 
 
 def input_files(p: Params) -> dict[str, Any]:
@@ -167,39 +236,80 @@ def input_files(p: Params) -> dict[str, Any]:
     return files
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _refuse_replacing(out: Path) -> None:
+    """``--force`` replaces a granflow run directory, nothing else a user made."""
+    here = Path.cwd().resolve()
+    target = out.resolve()
+    if target == here or target in here.parents:
+        raise FileExistsError(f"{out} is the current directory or one above it; refusing to "
+                              "replace it (give a new run directory)")
+    if not (out / PARAMS_FILE).is_file():
+        raise FileExistsError(f"{out} is not empty and is not a granflow run directory (no "
+                              f"{PARAMS_FILE}); refusing to replace it, even with --force")
+    from granflow.rundir_lock import assert_idle
+
+    assert_idle(out, purpose="replace it")
+
+
 def write_run_dir(p: Params, engine: str, out: str | Path, *, force: bool = False) -> Path:
-    """Write ``out`` with the parameters and the deck, atomically.
+    """Write ``out`` with the parameters, the deck and the experiment file, atomically.
 
     Everything is rendered in memory first, so a bad template leaves nothing behind; the
-    directory appears whole (written beside it, then renamed). A non-empty ``out`` is
-    refused unless ``force``, which replaces it.
+    directory appears whole (written beside it, then renamed; into an existing empty
+    directory, file by file). A non-empty ``out`` is refused unless ``force`` and it is a
+    granflow run directory that no process is running, which is then replaced. A symbolic
+    link is refused. Files and folders follow the user's umask.
     """
     out = Path(out)
+    deck = render(p, engine)
     files = {
-        PARAMS_FILE: json.dumps(record(p, engine), indent=2, sort_keys=True) + "\n",
-        deck_name(engine): render(p, engine),
+        PARAMS_FILE: json.dumps(record(p, engine, deck), indent=2, sort_keys=True) + "\n",
+        deck_name(engine): deck,
+        EXPERIMENT_FILE: p.experiment.path.read_bytes(),
         **input_files(p),
     }
+    if out.is_symlink():
+        raise FileExistsError(f"{out} is a symbolic link; give the directory itself "
+                              f"({os.path.realpath(out)})")
+    replace = False
     if out.exists():
         if not out.is_dir():
             raise FileExistsError(f"{out} exists and is not a directory")
-        if any(out.iterdir()) and not force:
-            raise FileExistsError(f"{out} is not empty; refusing to overwrite (use --force)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+        if any(out.iterdir()):
+            if not force:
+                raise FileExistsError(f"{out} is not empty; refusing to overwrite (use --force "
+                                      "to replace a granflow run directory)")
+            _refuse_replacing(out)
+            replace = True
+    parent = out.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.resolve().name}.", dir=parent))
     try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700: a group could not read it
         for name, content in files.items():
-            if isinstance(content, str):
+            if isinstance(content, bytes):
+                (tmp / name).write_bytes(content)
+            elif isinstance(content, str):
                 (tmp / name).write_text(content)
             else:  # a wall mesh
                 from granflow.wall_meshes.mesh import write_stl
 
                 write_stl(content, tmp / name)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old.{os.getpid()}")
+        if replace:
+            old = parent / f".{out.resolve().name}.old.{os.getpid()}"
             out.rename(old)
             tmp.rename(out)
             shutil.rmtree(old)
+        elif out.exists():  # an empty directory, perhaps the current one: fill it in place
+            for f in tmp.iterdir():
+                f.rename(out / f.name)
+            tmp.rmdir()
         else:
             tmp.rename(out)
     except BaseException:
@@ -213,4 +323,11 @@ def load_run(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir) / PARAMS_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir} is not a granflow run directory (no {PARAMS_FILE})")
-    return json.loads(path.read_text())
+    try:
+        rec = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ParameterError(f"{path}: not a readable params.json ({exc})") from None
+    if not isinstance(rec, dict) or not {"experiment", "engine", "run", "values"} <= set(rec):
+        raise ParameterError(f"{path}: not a granflow params.json (missing experiment, engine, "
+                             "run or values)")
+    return rec
