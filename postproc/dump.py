@@ -40,6 +40,16 @@ out of order, a file ending inside a frame, a changing column set) raises
 :class:`DumpError` naming the file, the 0-based frame index and the 1-based line (the
 byte offset in a binary dump).
 
+Dumps that lie. No byte content makes a reader raise anything but DumpError, nor
+allocate much more than the file holds. A header's atom count is checked before any
+buffer is sized by it: a text count must be decimal digits below 2^63, and its atom
+lines, each at least 2 bytes per value, must fit in the rest of the file (a gzip stream,
+whose length is unknown, is bounded by deflate's 1032-fold expansion; its buffer grows
+only as bytes arrive); in a binary frame ``natoms * size_one`` doubles, the units and
+column-name lengths must fit in the rest of the file. A directory, a device or a file
+that is neither text, gzip nor binary is refused by name. A cut or damaged gzip stream
+yields every frame decoded before the damage, then the DumpError of the frame it is in.
+
 How the text is parsed fast (issue 7). The header lines are few and read one by one.
 The atom block of a frame is located as bytes in the read buffer (up to the next
 ``ITEM:`` line, found with ``bytes.find``) and parsed whole, in place. Candidates
@@ -79,8 +89,9 @@ names; its columns are named ``c1``, ``c2``, ... unless ``columns=`` gives the n
 from __future__ import annotations
 
 import dataclasses
-import gzip
 import os
+import re
+import stat
 import struct
 import warnings
 import zlib
@@ -110,6 +121,11 @@ _FRAME_START = ("UNITS", "TIME", "TIMESTEP")
 TEXT_PARSERS = ("c", "polars", "pyarrow", "numpy")
 _READ_ERRORS = (EOFError, OSError, zlib.error, UnicodeDecodeError)
 _CHUNK = 1 << 22  # bytes read at a time from a text dump
+_MAX_LINE = 1 << 20  # longest header line read (a stream without newlines is no dump)
+_MAX_COLUMNS = 100_000  # most values per atom a frame may declare
+_INT64_MAX = 2 ** 63 - 1  # LAMMPS counts atoms in a bigint (int64)
+_GZIP_RATIO = 1032  # deflate expands a byte at most 1032-fold: bounds a gzip stream's size
+_COUNT = re.compile(r"-?[0-9]+")  # an atom count as both engines print it (ASCII digits)
 
 
 def _expected(stage: int) -> str:
@@ -201,9 +217,44 @@ def _legacy_binary_header(head: bytes) -> bool:
     return 0 < size_one < 100_000 and 0 <= nchunk < 10_000_000
 
 
+def _file_error(path: str, what: str) -> DumpError:
+    """A DumpError about the file as a whole (frame 0, byte 0)."""
+    return DumpError(path, 0, None, what, offset=0)
+
+
+def _check_regular(path: str) -> None:
+    """DumpError unless ``path`` is a regular file (a directory or a device is no dump,
+    and /dev/zero would never end); FileNotFoundError where nothing is there."""
+    mode = os.stat(path).st_mode
+    if stat.S_ISDIR(mode):
+        raise _file_error(path, "is a directory, not a dump file")
+    if not stat.S_ISREG(mode):
+        kind = ("a character device" if stat.S_ISCHR(mode) else "a block device"
+                if stat.S_ISBLK(mode) else "a FIFO" if stat.S_ISFIFO(mode) else
+                "a socket" if stat.S_ISSOCK(mode) else "a special file")
+        raise _file_error(path, f"is not a regular file ({kind})")
+
+
+def _is_text(head: bytes) -> bool:
+    """Whether ``head`` (the first bytes of a file) can start a text dump: UTF-8 without
+    NUL bytes (a character cut at the end of ``head`` is allowed)."""
+    if b"\0" in head:
+        return False
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return exc.reason == "unexpected end of data" and exc.start >= len(head) - 3
+    return True
+
+
 def dump_format(path: str | os.PathLike[str]) -> str:
     """``"gzip"``, ``"binary"`` (LAMMPS, with the DUMPCUSTOM magic), ``"binary-legacy"``
-    (LIGGGHTS 3.8, no magic) or ``"text"``, from the first bytes of the file."""
+    (LIGGGHTS 3.8, no magic) or ``"text"``, from the first bytes of the file.
+
+    Raises :class:`DumpError` for a directory, a device, or a file that is none of these
+    (FileNotFoundError where there is no file)."""
+    path = os.fspath(path)
+    _check_regular(path)
     with open(path, "rb") as fb:
         head = fb.read(256)
     if head[:2] == _GZIP_MAGIC:
@@ -213,7 +264,12 @@ def dump_format(path: str | os.PathLike[str]) -> str:
         return "binary"
     if head[:1].isspace() or head.startswith(b"ITEM:") or not head:
         return "text"
-    return "binary-legacy" if _legacy_binary_header(head) else "text"
+    if _legacy_binary_header(head):
+        return "binary-legacy"
+    if _is_text(head):
+        return "text"
+    raise _file_error(path, f"not a LAMMPS/LIGGGHTS dump (bad magic {head[:18]!r}: neither "
+                      "gzip, a binary dump's header nor text)")
 
 
 # --------------------------------------------------------------------------------------
@@ -221,15 +277,30 @@ def dump_format(path: str | os.PathLike[str]) -> str:
 # --------------------------------------------------------------------------------------
 
 
-class _Source:
-    """Buffered bytes of one stream: header lines one by one, atom blocks whole."""
+class _LongLine(Exception):
+    """A header line longer than ``_MAX_LINE`` bytes (a stream that is no dump)."""
 
-    def __init__(self, fh: IO[bytes], offset: int = 0) -> None:
+
+class _Source:
+    """Buffered bytes of one stream: header lines one by one, atom blocks whole.
+
+    ``size`` is the file's size (None for a pipe); ``limit`` an upper bound of the
+    stream's length (the size, or for a gzip stream 1032 times the compressed size).
+    Neither a lying count nor a pipe makes the buffer larger than the bytes that are
+    there: reads from a file stop at its size, and from a pipe the buffer grows at most
+    twofold per read.
+    """
+
+    def __init__(self, fh: IO[bytes], offset: int = 0, size: int | None = None,
+                 limit: int | None = None) -> None:
         self.fh = fh
         self.buf = bytearray()
         self.pos = 0
         self.base = offset  # file offset of buf[0]
         self.eof = False
+        self.size = size
+        self.limit = size if limit is None else limit
+        self.failed: Exception | None = None  # a read error, raised when the bytes are used
         self.line_bytes = 80  # running estimate of an atom line's length
         self.want = _CHUNK  # bytes the block being read is expected to need
         self.learned = False  # whether line_bytes was measured on a frame
@@ -237,17 +308,52 @@ class _Source:
     def tell(self) -> int:
         return self.base + self.pos
 
+    def _restat(self) -> None:
+        """Look the file's size up again (a dump may grow while it is read)."""
+        if self.size is not None:
+            self.size = self.limit = max(self.size, os.fstat(self.fh.fileno()).st_size)
+
+    def room(self, need: int) -> int | None:
+        """None when ``need`` more bytes can follow here, else the most that can."""
+        if self.limit is None or need <= self.limit - self.tell():
+            return None
+        self._restat()
+        left = self.limit - self.tell()
+        return None if need <= left else max(left, 0)
+
+    def _ask(self, want: int) -> int:
+        """How many bytes the next read asks for, ``want`` at most: no more than a file
+        still holds, and from a pipe no more than the buffer holds already."""
+        want = max(want, _CHUNK)
+        if self.size is None:
+            return min(want, max(_CHUNK, len(self.buf) - self.pos))
+        left = self.size - self.base - len(self.buf)
+        if left < want:
+            self._restat()
+            left = self.size - self.base - len(self.buf)
+        return min(want, max(left, 0) + 65536)
+
     def _fill(self, want: int = _CHUNK) -> bool:
-        """Read at least ``want`` more bytes (fewer at end of file); False at EOF."""
+        """Read more bytes, up to ``want`` (fewer at end of file); False at EOF. A read
+        error after some bytes is held back until they are used (the frames before a cut
+        in a gzip stream are read)."""
+        if self.failed is not None:
+            raise self.failed
         if self.eof:
             return False
         kept = len(self.buf) - self.pos
-        new = bytearray(kept + max(want, _CHUNK))
+        new = bytearray(kept + self._ask(want))
         new[:kept] = memoryview(self.buf)[self.pos:]
         view, got = memoryview(new), kept
-        while got < len(new) and (n := self.fh.readinto(view[got:])):
-            got += n
-        view.release()
+        try:
+            while got < len(new) and (n := self.fh.readinto(view[got:])):
+                got += n
+        except _READ_ERRORS as exc:
+            self.failed = exc.with_traceback(None)  # its frames would pin ``new``'s views
+            if got == kept:
+                raise self.failed from None
+        finally:
+            view.release()
         if got == kept:
             self.eof = True
             return False
@@ -257,12 +363,16 @@ class _Source:
         return True
 
     def readline(self) -> bytes:
-        """The next line with its newline; b"" at end of file."""
+        """The next line with its newline; b"" at end of file; _LongLine past _MAX_LINE."""
         while (end := self.buf.find(b"\n", self.pos)) < 0:
+            if len(self.buf) - self.pos > _MAX_LINE:
+                raise _LongLine
             if not self._fill():
                 line = bytes(self.buf[self.pos:])
                 self.pos = len(self.buf)
                 return line
+        if end - self.pos > _MAX_LINE:
+            raise _LongLine
         line = bytes(self.buf[self.pos:end + 1])
         self.pos = end + 1
         return line
@@ -274,11 +384,14 @@ class _Source:
     def _find_next_item(self, skip: int = 0) -> int:
         """Offset in ``buf`` just past the block that ends before the next ``ITEM:`` line
         found at least ``skip`` bytes from here (reading on as needed), or the end of the
-        buffer at end of file."""
+        buffer at end of file or at a read error (held back: the block may be whole)."""
         ahead = max(0, skip - 1)  # where to search from, relative to pos
         while (nxt := self.buf.find(b"\nITEM:", self.pos + ahead)) < 0:
             kept = len(self.buf) - self.pos
-            if not self._fill(self.want):
+            try:
+                if not self._fill(self.want):
+                    return len(self.buf)
+            except _READ_ERRORS:
                 return len(self.buf)
             ahead = max(ahead, kept - 5)
         return nxt + 1
@@ -442,9 +555,10 @@ class _Parser:
 
     def __init__(self, path: str, fh: IO[bytes], parse_atoms: bool = True, *,
                  offset: int = 0, frame: int = 0, lineno: int = 0,
-                 units: str | None = None, names: list[str] | None = None) -> None:
+                 units: str | None = None, names: list[str] | None = None,
+                 size: int | None = None, limit: int | None = None) -> None:
         self.path = path
-        self.src = _Source(fh, offset)
+        self.src = _Source(fh, offset, size, limit)
         self.parse_atoms = parse_atoms
         self.lineno = lineno  # number of lines consumed so far
         self.frame = frame  # index of the frame being parsed
@@ -463,11 +577,20 @@ class _Parser:
         """The next line without its newline, or None at end of file."""
         try:
             raw = self.src.readline()
-            if not raw:
-                return None
-            line = raw.decode("utf-8")
         except _READ_ERRORS as exc:
             raise self.error(f"cannot read past this line: {exc}", self.lineno + 1) from exc
+        except _LongLine:
+            raise self.error(f"a line of more than {_MAX_LINE} bytes where a header line "
+                             "belongs", self.lineno + 1) from None
+        if not raw:
+            return None
+        try:
+            line = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            if self.lineno == 0:  # the first line of the stream (e.g. a gzip of no text)
+                raise self.error(f"not a LAMMPS/LIGGGHTS dump (bad magic {raw[:18]!r}: "
+                                 "not text)", 1) from None
+            raise self.error(f"cannot read past this line: {exc}", self.lineno + 1) from None
         self.lineno += 1
         self.terminated = line.endswith("\n")
         return line.rstrip("\r\n")
@@ -487,6 +610,34 @@ class _Parser:
             if text == name or text.startswith(name + " "):
                 return name, text[len(name):].strip()
         raise self.error(f"unknown header item {line.strip()[:60]!r}")
+
+    def count(self) -> tuple[int, int]:
+        """The atom count of ``ITEM: NUMBER OF ATOMS`` (decimal digits, 0 to 2^63 - 1)
+        and its line number."""
+        text = self.need("an integer atom count").strip()
+        if not _COUNT.fullmatch(text):
+            raise self.error(f"expected an integer atom count, got {text[:60]!r}")
+        digits = text.lstrip("-").lstrip("0")
+        if len(digits) > 19 or int(digits or "0") > _INT64_MAX:
+            raise self.error(f"atom count {text[:30]}{'...' if len(text) > 30 else ''} "
+                             "exceeds 2^63 - 1")
+        natoms = int(text)
+        if natoms < 0:
+            raise self.error(f"negative atom count {natoms}")
+        return natoms, self.lineno
+
+    def check_room(self, natoms: int, ncol: int, line: int) -> None:
+        """Refuse, before any buffer is sized by it, an atom count the rest of the stream
+        cannot hold: an atom line of ``ncol`` values takes at least ``2 * ncol`` bytes."""
+        need = natoms * 2 * ncol
+        left = self.src.room(need)
+        if left is None:
+            return
+        bound = (f"{left} bytes at most remain (a gzip stream expands at most "
+                 f"{_GZIP_RATIO}-fold)" if self.src.size is None else f"{left} bytes remain")
+        raise self.error(f"atom count {natoms} cannot fit in the rest of the file (cut "
+                         f"short, or a wrong count): {natoms} atom lines of {ncol} values "
+                         f"take at least {need} bytes, {bound}", line)
 
     def value(self, conv, what: str):
         line = self.need(what)
@@ -529,9 +680,7 @@ class _Parser:
             elif name == "TIMESTEP":
                 timestep = self.value(int, "an integer timestep")
             elif name == "NUMBER OF ATOMS":
-                natoms = self.value(int, "an integer atom count")
-                if natoms < 0:
-                    raise self.error(f"negative atom count {natoms}")
+                natoms, count_line = self.count()
             elif name == "BOX BOUNDS":
                 box, tilt, boundary = self.box(rest)
             else:  # ATOMS
@@ -550,6 +699,7 @@ class _Parser:
         elif names != self.names:
             raise self.error(f"column set changed from {self.names} to {names}")
 
+        self.check_room(natoms, len(names), count_line)
         columns = self.atoms(natoms, names)
         frame = Frame(
             index=self.frame,
@@ -690,13 +840,37 @@ class _BinaryParser:
         return DumpError(self.path, self.frame, None, what,
                          offset=self.fh.tell() if offset is None else offset)
 
-    def read(self, n: int, what: str) -> bytes:
+    def left(self, need: int) -> int | None:
+        """None when ``need`` more bytes follow here, else the bytes that do (the size is
+        looked up again first: a dump may grow while it is read)."""
         at = self.fh.tell()
+        if need <= self.size - at:
+            return None
+        self.size = max(self.size, os.fstat(self.fh.fileno()).st_size)
+        return None if need <= self.size - at else max(0, self.size - at)
+
+    def read(self, n: int, what: str) -> bytes:
+        """Exactly ``n`` bytes; DumpError (before reading) where the file holds fewer."""
+        at = self.fh.tell()
+        if n < 0:
+            raise self.error(f"negative length {n} of {what}", at)
+        if (left := self.left(n)) is not None:
+            raise self.error(f"file ends inside the frame (reading {what}: "
+                             f"{left} of {n} bytes)", at)
         data = self.fh.read(n)
         if len(data) < n:
             raise self.error(f"file ends inside the frame (reading {what}: "
                              f"{len(data)} of {n} bytes)", at)
         return data
+
+    def check_room(self, natoms: int, size_one: int, nchunk: int) -> None:
+        """Refuse, before any buffer is sized by it, an atom count the rest of the file
+        cannot hold: ``natoms * size_one`` doubles and one int32 per chunk."""
+        need = 8 * natoms * size_one + 4 * nchunk
+        if (left := self.left(need)) is not None:
+            raise self.error(f"file ends inside the frame, or the atom count is wrong: "
+                             f"{natoms} atoms x {size_one} values x 8 bytes + {nchunk} chunk "
+                             f"sizes x 4 take {need} bytes, {left} remain")
 
     def unpack(self, fmt: str, what: str) -> tuple:
         return struct.unpack("<" + fmt, self.read(struct.calcsize("<" + fmt), what))
@@ -729,28 +903,28 @@ class _BinaryParser:
             raise self.error("expected the DUMPCUSTOM magic (frames of two formats?)", start)
         else:
             timestep = first
+        count_at = self.fh.tell()
         natoms, triclinic = self.unpack("qi", "the atom count")
         if natoms < 0:
-            raise self.error(f"negative atom count {natoms}")
+            raise self.error(f"negative atom count {natoms}", count_at)
         if triclinic not in (0, 1):
             raise self.error(f"unsupported box (triclinic flag {triclinic}: general "
                              "triclinic boxes are not read)")
         bounds = self.unpack("6i", "the boundary flags")
-        try:
-            boundary = tuple("".join(_BOUNDARY_CHARS[b] for b in bounds[2 * k:2 * k + 2])
-                             for k in range(3))
-        except IndexError:
-            raise self.error(f"unknown boundary flags {bounds}") from None
+        if not all(0 <= b < len(_BOUNDARY_CHARS) for b in bounds):
+            raise self.error(f"unknown boundary flags {bounds} (0 to 3: p f s m)")
+        boundary = tuple("".join(_BOUNDARY_CHARS[b] for b in bounds[2 * k:2 * k + 2])
+                         for k in range(3))
         box = np.array(self.unpack("6d", "the box bounds"), dtype=np.float64).reshape(3, 2)
         tilt = np.array(self.unpack("3d", "the tilt factors")) if triclinic else None
         (size_one,) = self.unpack("i", "the column count")
-        if size_one <= 0:
-            raise self.error(f"column count {size_one} must be > 0")
+        if not 0 < size_one <= _MAX_COLUMNS:
+            raise self.error(f"column count {size_one} must be 1 to {_MAX_COLUMNS}")
         time = None
         names = self.given
         if revision >= 2:
             (ulen,) = self.unpack("i", "the units length")
-            if ulen > 0:
+            if ulen:  # a negative length is refused by read()
                 self.units = self.read(ulen, "the units").decode("utf-8", "replace")
             (flag,) = self.unpack("b", "the time flag")
             if flag:
@@ -769,6 +943,7 @@ class _BinaryParser:
         (nchunk,) = self.unpack("i", "the chunk count")
         if nchunk < 0:
             raise self.error(f"negative chunk count {nchunk}")
+        self.check_room(natoms, size_one, nchunk)
         total = natoms * size_one
         data = np.empty(total if self.parse_atoms else 0, dtype=np.float64)
         done = 0
@@ -841,13 +1016,56 @@ class _Gunzip:
         self.close()
 
 
+class _Inflate:
+    """A gzip stream decoded with zlib in this process (where no gzip program is found).
+    Unlike the gzip module's reader it hands over every byte decoded before the error of
+    a cut or damaged stream, and it decodes no more than each read asks for."""
+
+    _IN = 1 << 18  # compressed bytes read at a time
+
+    def __init__(self, path: str) -> None:
+        self.fh = open(path, "rb")
+        self.z = zlib.decompressobj(31)  # 31: a gzip header and trailer
+        self.tail = b""  # compressed bytes read but not yet decoded
+
+    def readinto(self, b) -> int:
+        if not len(b):
+            return 0
+        while True:
+            if self.z.eof:  # the end of one gzip member: another may follow
+                rest = self.z.unused_data.lstrip(b"\0")  # zero padding is no member
+                while not rest:
+                    if not (more := self.fh.read(self._IN)):
+                        return 0
+                    rest = more.lstrip(b"\0")
+                self.z, self.tail = zlib.decompressobj(31), rest
+            data = self.tail or self.fh.read(self._IN)
+            if not data:
+                raise EOFError("compressed file ended before the end-of-stream marker "
+                               "was reached")
+            out = self.z.decompress(data, len(b))
+            self.tail = self.z.unconsumed_tail
+            if out:
+                b[:len(out)] = out
+                return len(out)
+
+    def close(self) -> None:
+        self.fh.close()
+
+    def __enter__(self) -> "_Inflate":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def _open(path: str, fmt: str) -> IO[bytes]:
     if fmt != "gzip":
         return open(path, "rb")
     import shutil
 
     exe = shutil.which("gzip")
-    return _Gunzip(path, exe) if exe else gzip.open(path, "rb")
+    return _Gunzip(path, exe) if exe else _Inflate(path)
 
 
 def _parser(path: str, fh: IO[bytes], fmt: str, parse_atoms: bool,
@@ -856,7 +1074,11 @@ def _parser(path: str, fh: IO[bytes], fmt: str, parse_atoms: bool,
         return _BinaryParser(path, fh, parse_atoms, legacy=fmt == "binary-legacy",
                              columns=columns, **state)
     state.setdefault("names", None)
-    return _Parser(path, fh, parse_atoms, **state)
+    if fmt == "gzip":  # the stream's length is unknown: bounded by the deflate ratio
+        size, limit = None, _GZIP_RATIO * os.path.getsize(path)
+    else:
+        size = limit = os.fstat(fh.fileno()).st_size
+    return _Parser(path, fh, parse_atoms, size=size, limit=limit, **state)
 
 
 def iter_frames(path: str | os.PathLike[str], *, sort_by_id: bool = False,
@@ -939,12 +1161,12 @@ def truncate_frames(path: str | os.PathLike[str], timestep: int) -> int | None:
     writes that frame again. A damaged tail (the frame the engine was writing when it
     was killed) is cut with it: the file is cut at the first frame that is at or after
     ``timestep`` or cannot be read. Returns the new size, or None if nothing was cut.
-    A gzip dump is refused (ValueError): it cannot be cut in place.
+    A gzip dump is refused (DumpError, a ValueError): it cannot be cut in place.
     """
     path = os.fspath(path)
     fmt = dump_format(path)
     if fmt == "gzip":
-        raise ValueError(f"{path}: a gzip dump cannot be cut in place")
+        raise _file_error(path, "a gzip dump cannot be cut in place")
     cut = None
     with open(path, "rb") as fh:
         parser = _parser(path, fh, fmt, False, None)

@@ -224,6 +224,13 @@ def _pool() -> ThreadPoolExecutor:
     return _POOL
 
 
+def fits(nbytes: int, natoms: int, ncol: int) -> bool:
+    """Whether ``nbytes`` can hold ``natoms`` lines of ``ncol`` values: each takes at
+    least ``2 * ncol`` bytes (a digit and a space or newline per value). Checked before
+    the output is allocated, so a lying atom count costs no memory."""
+    return natoms * 2 * ncol <= nbytes
+
+
 def parse(buf: bytes | bytearray, natoms: int, ncol: int, start: int = 0,
           end: int | None = None) -> np.ndarray | None:
     """``(ncol, natoms)`` float64 values of the ``natoms`` lines of ``ncol`` values in
@@ -231,9 +238,9 @@ def parse(buf: bytes | bytearray, natoms: int, ncol: int, start: int = 0,
     caller then finds the bad line)."""
     lib = kernel()
     end = len(buf) if end is None else end
-    if lib is None or natoms == 0 or end <= start:
+    if lib is None or natoms <= 0 or ncol <= 0 or not fits(end - start, natoms, ncol):
         return None
-    out = np.empty((ncol, natoms), dtype=np.float64)
+    out = np.empty((ncol, natoms), dtype=np.float64)  # bounded by the bytes: see fits()
     nthr = min(threads(), max(1, (end - start) // (1 << 20)))  # >= 1 MB per thread
     cuts = [start]
     for k in range(1, nthr):  # split at the newline after each k/nthr of the bytes
