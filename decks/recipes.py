@@ -3,20 +3,68 @@
 One pure function per template, ``Params -> dict`` merged into the template context.
 Templates hold the engine syntax; these functions hold the arithmetic (where grains start,
 how many steps cover the event), so both engines get the same numbers.
+
+Every count is bounded before anything is allocated: steps and intervals fit the engines'
+32-bit ints (:func:`_steps`, :func:`_every`), grains written into the deck one by one are at
+most ``MAX_LISTED_GRAINS`` and grains in a run at most ``MAX_GRAINS`` (:func:`_grains`); each
+recipe's plan then passes :func:`decks.params.check_plan` (the ``RECIPES`` entries call it).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Callable
 
-from .params import ParameterError, Params
+from .params import (GRAINS_RULE, LISTED_RULE, MAX_GRAINS, MAX_INT, MAX_LISTED_GRAINS,
+                     ParameterError, Params, check_plan)
 
 Recipe = Callable[[Params], dict[str, Any]]
 
 
-def _steps(t: float, dt: float) -> int:
-    return max(1, math.ceil(t / dt))
+def _steps(t: float, dt: float, key: str = "t_end") -> int:
+    """ceil(t/dt), at least 1. Rule: at most 2^31 - 1 (``run N`` takes a 32-bit int)."""
+    ratio = t / dt
+    if not ratio <= MAX_INT:
+        raise ParameterError(
+            f"{key} = {t:.4g} s with dt = {dt:.4g} s: {ratio:.3g} steps; LAMMPS and LIGGGHTS run "
+            f"at most {MAX_INT} steps (run N takes a 32-bit int): lower {key} or raise dt")
+    return max(1, math.ceil(ratio))
+
+
+def _every(t: float, dt: float, key: str, unit: int = 1) -> int:
+    """Steps between two events ``t`` apart, a multiple of ``unit`` (at least one unit).
+    Rule: at most 2^31 - 1 (the engines read intervals as 32-bit ints)."""
+    ratio = t / dt / unit
+    if not (math.isfinite(ratio) and round(ratio) * unit <= MAX_INT):
+        raise ParameterError(
+            f"{key} = {t:.4g} s with dt = {dt:.4g} s: {t / dt:.3g} steps between two events; "
+            f"the engines read intervals as 32-bit ints (at most {MAX_INT} steps): lower {key}")
+    return max(1, round(ratio)) * unit
+
+
+def _total(steps: int, what: str) -> int:
+    """A run's total step count. Rule: at most 2^31 - 1 (``run N upto`` counts from 0)."""
+    if steps > MAX_INT:
+        raise ParameterError(f"{what}: {steps} steps in all; LAMMPS and LIGGGHTS run at most "
+                             f"{MAX_INT} steps (run N takes a 32-bit int)")
+    return steps
+
+
+def _grains(n: float, what: str, *, listed: bool = True) -> None:
+    """Refuse ``n`` grains before any list of them is made: written into the deck one by one
+    (``listed``) at most MAX_LISTED_GRAINS, else at most MAX_GRAINS."""
+    limit, rule = (MAX_LISTED_GRAINS, LISTED_RULE) if listed else (MAX_GRAINS, GRAINS_RULE)
+    if not n <= limit:
+        raise ParameterError(f"{what}: {n:.4g} grains; at most {limit:g} ({rule})")
+
+
+def _need(p: Params, key: str, why: str) -> Any:
+    """``p[key]`` for a key a variant needs (``why``); missing: a ParameterError."""
+    if key not in p.values:
+        raise ParameterError(f"experiment {p.experiment.name}: {why} needs {key}; give it "
+                             "(--set or [parameters])")
+    return p.values[key]
 
 
 def binary_collision(p: Params) -> dict[str, Any]:
@@ -51,16 +99,24 @@ def newton_column(p: Params) -> dict[str, Any]:
     dump samples each grain-to-grain transit d/c about 40 times.
     """
     d, v0, dt, n = p["d"], p["v0"], p["dt"], p["N"]
+    _grains(n + 1, f"N = {p.given['N']}")
     transit = d / p["sound_speed"]
     gap = 0.05 * v0 * transit
-    atoms = [(-d - gap, v0)] + [(i * d, 0.0) for i in range(n)]
     t_end = p.values.get("t_end", gap / v0 + 1.25 * (n + 4) * transit)
+    steps = _steps(t_end, dt)
+    per_frame = transit / dt / 40  # the transit d/c sampled ~40 times
+    if "dump_every" not in p.values and not per_frame <= MAX_INT:
+        raise ParameterError(f"dt = {dt:.4g} s: the transit time d/c = {transit:.4g} s is "
+                             f"{per_frame:.3g} steps a dump frame, more than the engines' 32-bit "
+                             "interval: raise dt or give dump_every")
+    dump_every = p.values.get("dump_every", max(1, round(per_frame)))
+    atoms = [(-d - gap, v0)] + [(i * d, 0.0) for i in range(n)]
     return {
         "atoms": atoms,
         "wall": False,
         "box": (-3 * d, (n + 6) * d, -2 * d, 2 * d, -2 * d, 2 * d),
-        "steps": _steps(t_end, dt),
-        "dump_every": p.values.get("dump_every", max(1, round(transit / dt / 40))),
+        "steps": steps,
+        "dump_every": dump_every,
         "transit": transit,
     }
 
@@ -100,12 +156,14 @@ def bench_box(p: Params) -> dict[str, Any]:
     if ny < 1:
         raise ParameterError(f"W = {p.given['W']}: narrower than one lattice spacing ({a:.4g} m)")
     nz = max(1, round(p["N"] / (nx * ny)))
+    _grains(nx * ny * nz, f"N = {p.given['N']}, L = {p.given['L']}, W = {p.given['W']}: the "
+            f"lattice {nx} x {ny} x {nz}", listed=False)
     y0 = (W - (ny - 1) * a) / 2  # first row's centre
     height = nz * a
     t_settle = p.values.get("t_settle", 0.0)
-    settle_steps = _steps(t_settle, dt) if t_settle > 0 else 0
+    settle_steps = _steps(t_settle, dt, "t_settle") if t_settle > 0 else 0
     timed = _steps(p.values.get("t_end", 0.02), dt)
-    steps = settle_steps + timed
+    steps = _total(settle_steps + timed, "t_settle + t_end")
     return {
         "wall": True,
         "box": (0.0, L, 0.0, W, 0.0, height + BENCH_HEADROOM * d),
@@ -141,8 +199,8 @@ def output_plan(p: Params, dt: float, steps: int, *, dump_frames: int, series_sa
     """When a flow deck writes: a dump frame every ``dump_dt`` (default t_end/dump_frames),
     a series sample every ``series_dt`` (default t_end/series_samples), a progress line
     ``thermo_lines`` times a run; ``dump_every``/``thermo_every`` in steps override."""
-    dump_every = max(1, round(p.values.get("dump_dt", p["t_end"] / dump_frames) / dt))
-    series_every = max(1, round(p.values.get("series_dt", p["t_end"] / series_samples) / dt))
+    dump_every = _every(p.values.get("dump_dt", p["t_end"] / dump_frames), dt, "dump_dt")
+    series_every = _every(p.values.get("series_dt", p["t_end"] / series_samples), dt, "series_dt")
     return {
         "dump_every": p.values.get("dump_every", dump_every),
         "series_every": series_every,
@@ -177,6 +235,8 @@ def ssh_periodic(p: Params) -> dict[str, Any]:
     nz = math.floor((W - d) / a * (1 + 1e-12)) + 1
     z0 = (W - (nz - 1) * a) / 2
     ny = max(1, math.ceil(p["N"] / (nx * nz)))
+    _grains(nx * ny * nz, f"N = {p.given['N']}, L = {p.given['L']}, W = {p.given['W']}: the "
+            f"lattice {nx} x {ny} x {nz}", listed=False)
     rough = p.values.get("base", "rough") == "rough"
     y_start = (1.0 if rough else 0.5) * d + 0.5 * a
     top = y_start + ny * a
@@ -184,11 +244,15 @@ def ssh_periodic(p: Params) -> dict[str, Any]:
     if rough:
         bx = max(1, round(L / (BASE_SPACING * d)))
         bz = max(1, round(W / (BASE_SPACING * d)))
+        _grains(bx * bz, f"L = {p.given['L']}, W = {p.given['W']}: the rough base ({bx} x {bz})")
         base = [((i + 0.5) * L / bx, 0.0, (k + 0.5) * W / bz) for i in range(bx) for k in range(bz)]
     init = p.values.get("init", "lattice_rest")
-    settle = _steps(p["t_settle"], dt) if init == "settle_tilt" else 0
+    if init == "lattice_velocity":
+        _need(p, "v0", "init = 'lattice_velocity'")
+    settle = (_steps(_need(p, "t_settle", "init = 'settle_tilt'"), dt, "t_settle")
+              if init == "settle_tilt" else 0)
     flow = _steps(p["t_end"], dt)
-    steps = settle + flow
+    steps = _total(settle + flow, "t_settle + t_end")
     return {
         **output_plan(p, dt, steps, dump_frames=50, series_samples=500, thermo_lines=200),
         "materials": ("grain", "grain", "wall", "base"),  # flow, base grains, side walls, floor
@@ -271,6 +335,7 @@ def supported_periodic(p: Params) -> dict[str, Any]:
     diam = size_classes(d, poly, k)
     k = len(diam)
     n = max(1, round(h0 * L / d**2))
+    _grains(n, f"h0 = {p.given['h0']}, L = {p.given['L']}: round(h0 L/d^2)")
     d_max, d_min = max(diam), min(diam)
     nx = math.floor(L / (SUPPORTED_LATTICE * d_max) * (1 + 1e-12))
     if nx < 1:
@@ -301,6 +366,7 @@ def supported_periodic(p: Params) -> dict[str, Any]:
         raise ParameterError(f"dt = {dt:.3g} s exceeds t_c/10 = {t_c_min / 10:.3g} s of the "
                              f"smallest pair (d = {d_min:.4g} m)")
     nb = max(1, round(L / (BASE_SPACING * d)))
+    _grains(n + nb, f"L = {p.given['L']}: {n} flowing and {nb} base grains")
     base_x = [(i + 0.5) * L / nb for i in range(nb)]
     top = y_first + (ny - 1) * a + 0.5 * a
     steps = _steps(p["t_end"], dt)
@@ -386,15 +452,19 @@ def ssh_open(p: Params) -> dict[str, Any]:
     floor_y = -0.5 * d if rough else 0.0
     top = max(wall_h, jet_y1) + OPEN_HEADROOM_D * d
     base = []
-    if rough:
-        bx = max(1, round(L / (BASE_SPACING * d)))
-        bz = max(1, round(W / (BASE_SPACING * d)))
-        base = [((i + 0.5) * L / bx, 0.0, (k + 0.5) * W / bz) for i in range(bx) for k in range(bz)]
     steps = _steps(p["t_end"], dt)
     every = p["insert_every"]
     t_inflow = p.values.get("t_inflow")
-    inflow_steps = steps if t_inflow is None else min(steps, _steps(t_inflow, dt))
+    inflow_steps = (steps if t_inflow is None
+                    else min(steps, _steps(min(t_inflow, p["t_end"]), dt, "t_inflow")))
     n_insert = inflow_steps // every
+    _grains(n_insert, f"Q = {p.given['Q']} over t_end = {p.given['t_end']}: grains inserted",
+            listed=False)
+    if rough:
+        bx = max(1, round(L / (BASE_SPACING * d)))
+        bz = max(1, round(W / (BASE_SPACING * d)))
+        _grains(bx * bz, f"L = {p.given['L']}, W = {p.given['W']}: the rough base ({bx} x {bz})")
+        base = [((i + 0.5) * L / bx, 0.0, (k + 0.5) * W / bz) for i in range(bx) for k in range(bz)]
     wall_top = top - 0.5 * OPEN_HEADROOM_D * d  # walls reach above the jet, inside the box
     h = wall_top - floor_y
     meshes = {  # LIGGGHTS walls and outlet; LAMMPS uses the same planes as wall/gran fixes
@@ -482,7 +552,7 @@ def _size_mix(p: Params, n: int, rng: Any) -> dict[str, Any]:
 
 def _nested_every(p: Params, dt: float, key: str, default_t: float, unit: int) -> int:
     """Steps between two events of ``key`` (a time), rounded to a multiple of ``unit``."""
-    return max(1, round(p.values.get(key, default_t) / dt / unit)) * unit
+    return _every(p.values.get(key, default_t), dt, key, unit)
 
 
 def _no_restart(p: Params, why: str) -> None:
@@ -523,6 +593,14 @@ def avalanche(p: Params) -> dict[str, Any]:
     d, dt, L = p["d"], p["dt"], p["L"]
     H, phi = p["drop_height"], math.radians(p["phi"])
     n = p["N"]
+    if not phi > 0:
+        raise ParameterError(f"phi = {p.given['phi']}: the avalanche slope needs 0 < phi < 90")
+    _grains(n, f"N = {p.given['N']}")
+    # Base counts before any list: the slope's length H/sin(phi), the plane's L.
+    ns = max(1, round(H / math.sin(phi) / (BASE_SPACING * d)))
+    npl = max(1, round(L / (BASE_SPACING * d)))
+    _grains(n + ns + npl + 1, f"drop_height = {p.given['drop_height']}, phi = {p.given['phi']}, "
+            f"L = {p.given['L']}: {n} grains and {ns + npl + 1} base grains")
     rng = np.random.default_rng(p.values.get("seed", 1))
     mix = _size_mix(p, n, rng)
     d_max = max(mix["diam"])
@@ -545,17 +623,15 @@ def avalanche(p: Params) -> dict[str, Any]:
     x = xc + rng.uniform(-jitter, jitter, n)
     y = y0 + row * a + rng.uniform(-jitter, jitter, n)
     # Base: the slope from (0, H) to the corner (exclusive), the plane from the corner on.
-    s_len = H / math.sin(phi)
-    ns = max(1, round(s_len / (BASE_SPACING * d)))
     slope = [(x_s * i / ns, H * (1 - i / ns)) for i in range(ns)]
-    npl = max(1, round(L / (BASE_SPACING * d)))
     plane = [(x_s + L * j / npl, 0.0) for j in range(npl + 1)]
     top = float(y.max()) + a
-    series_every = max(1, round(p.values.get("series_dt", 0.005) / dt))
+    series_every = _every(p.values.get("series_dt", 0.005), dt, "series_dt")
     dump_every = _nested_every(p, dt, "dump_dt", 0.05, series_every)
     check_every = _nested_every(p, dt, "stop_check_dt", 0.05, dump_every)
+    _steps(p["t_end"], dt)
     n_checks = max(1, math.ceil(p["t_end"] / dt / check_every))
-    steps = n_checks * check_every
+    steps = _total(n_checks * check_every, "t_end rounded up to whole stop checks")
     k = len(mix["diam"])
     base_type = k + 1
     return {
@@ -601,6 +677,9 @@ RECIPES["avalanche"] = avalanche
 
 #: Grains are removed (and counted) once their centre is this many d beyond the base's end.
 OPEN_EXIT_D = 4.0
+#: Inserted columns of the open supported channel: each is a block of ~25 deck lines and a
+#: ``run`` (the thesis's longest runs need ~3*10^4).
+MAX_COLUMNS = 10**5
 
 
 def supported_open(p: Params) -> dict[str, Any]:
@@ -632,11 +711,23 @@ def supported_open(p: Params) -> dict[str, Any]:
     n_col = max(1, round(h0 * a / d**2))
     # ceil: a column at V0 travels >= a before the next, more than the d_max + 2 jitter
     # the inlet test asks, so a free-flowing inlet never skips
-    insert_every = max(1, math.ceil(a / (v0 * dt) * (1 - 1e-12)))
+    per_column = a / (v0 * dt)
+    if not per_column <= MAX_INT:
+        raise ParameterError(f"v0 = {p.given['v0']}: a column every {per_column:.3g} steps; the "
+                             f"engines' intervals are 32-bit ints (at most {MAX_INT}): raise v0")
+    insert_every = max(1, math.ceil(per_column * (1 - 1e-12)))
+    _steps(p["t_end"], dt)
     n_insert = max(1, math.ceil(p["t_end"] / dt / insert_every))
-    steps = n_insert * insert_every
+    if n_insert > MAX_COLUMNS:
+        raise ParameterError(
+            f"t_end = {p.given['t_end']}: {n_insert} inserted columns; at most {MAX_COLUMNS} "
+            "(granflow's limit: each column is a block of the deck); lower t_end or raise v0")
+    steps = _total(n_insert * insert_every, "t_end rounded up to whole columns")
     # Equal proportions of the K sizes over the run: shuffle a long balanced sequence.
     total = n_col * n_insert
+    nb = max(1, round(L / (BASE_SPACING * d)))
+    _grains(total + nb, f"h0 = {p.given['h0']}, t_end = {p.given['t_end']}: {n_insert} columns "
+            f"of {n_col} grains and {nb} base grains")
     seq = rng.permutation(np.resize(np.arange(1, k + 1), total))
     jitter = SUPPORTED_JITTER * (a - d_max) / 2
     y_first = 0.5 * d + 0.5 * a
@@ -646,11 +737,10 @@ def supported_open(p: Params) -> dict[str, Any]:
         ys = y_first + np.arange(n_col) * a + rng.uniform(-jitter, jitter, n_col)
         columns.append([(int(t), float(x), float(y))
                         for t, x, y in zip(seq[i * n_col:(i + 1) * n_col], xs, ys)])
-    nb = max(1, round(L / (BASE_SPACING * d)))
     base_x = [(j + 0.5) * L / nb for j in range(nb)]
     top = y_first + n_col * a
-    series_every = max(1, round(p.values.get("series_dt", 0.005) / dt))
-    dump_every = max(1, round(p.values.get("dump_dt", 0.02) / dt))
+    series_every = _every(p.values.get("series_dt", 0.005), dt, "series_dt")
+    dump_every = _every(p.values.get("dump_dt", 0.02), dt, "dump_dt")
     base_type = k + 1
     areal = mix["sigma"]
     return {
@@ -688,3 +778,18 @@ def supported_open(p: Params) -> dict[str, Any]:
 
 
 RECIPES["supported_open"] = supported_open
+
+
+def _checked(recipe: Recipe) -> Recipe:
+    """``recipe`` whose plan passes :func:`decks.params.check_plan` (engine integer ranges,
+    box size, grain counts) before any template sees it."""
+    @functools.wraps(recipe)
+    def run(p: Params) -> dict[str, Any]:
+        plan = recipe(p)
+        check_plan(plan, p)
+        return plan
+    return run
+
+
+for _name, _recipe in list(RECIPES.items()):
+    RECIPES[_name] = _checked(_recipe)

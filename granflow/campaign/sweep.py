@@ -17,6 +17,10 @@ A sweep file::
 
 Every point is resolved (decks.params.resolve) and its deck rendered before anything is
 written; the first broken rule raises :class:`SweepError` naming the point and the rule.
+A sweep has at most MAX_POINTS points: each range's length and the product of the axes are
+computed before any value is made. ``experiment`` follows the experiment-name rule
+(decks.params.check_name); axis values follow the value rules of decks.params (a boolean
+is never a number).
 Each point's run directory is ``CAMPAIGN/runs/<name>``, the name made of its axis values
 (``e_n=0.7__N=40``): stable, readable, unique and safe as a file name. Running the sweep
 again on the same campaign adds only the missing points; an existing point directory is
@@ -58,6 +62,11 @@ MODES = ("product", "zip")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._+-]")
 #: Range values are rounded to this many significant digits (linspace noise: 0.30000000000000004).
 _RANGE_DIGITS = 12
+#: Points in one sweep: each is resolved, rendered and written as a run directory.
+MAX_POINTS = 10_000
+POINTS_RULE = f"a sweep has at most {MAX_POINTS} points (each becomes a run directory)"
+#: MPI ranks per run.
+MAX_NP = 65536
 
 
 class SweepError(params_mod.ParameterError):
@@ -108,15 +117,34 @@ def _is_int_key(key: str) -> bool:
     return spec is not None and spec.kind == "int"
 
 
+def _check_axis_value(where: str, key: str, v: Any) -> None:
+    """A listed axis value: a number, string or boolean of the key's kind (a boolean only for
+    a true/false key), finite."""
+    spec = params_mod.SPECS.get(key)
+    if isinstance(v, bool):
+        if spec is not None and spec.kind != "bool":
+            takes = "one of " + ", ".join(spec.choices) if spec.kind == "choice" else "a number"
+            raise SweepError(f"{where}: {str(v).lower()} is a boolean; {key} takes {takes}")
+    elif isinstance(v, float) and not math.isfinite(v):
+        raise SweepError(f"{where}: {v!r} is not a finite number")
+    elif not isinstance(v, (int, float, str)):
+        raise SweepError(f"{where}: values must be numbers or strings, got {v!r}")
+
+
 def expand_axis(key: str, spec: Any) -> list[Any]:
-    """The values of one axis: a list as given, or a range table."""
+    """The values of one axis: a list as given, or a range table.
+
+    Rules: at most MAX_POINTS values (a range's count is computed before its values); range
+    bounds are finite numbers, never booleans; listed values pass :func:`_check_axis_value`.
+    """
     where = f"[axes] {key}"
     if isinstance(spec, list):
         if not spec:
             raise SweepError(f"{where}: empty list")
+        if len(spec) > MAX_POINTS:
+            raise SweepError(f"{where}: {len(spec)} values; {POINTS_RULE}")
         for v in spec:
-            if isinstance(v, (list, dict)):
-                raise SweepError(f"{where}: values must be numbers or strings, got {v!r}")
+            _check_axis_value(where, key, v)
         return list(spec)
     if not isinstance(spec, dict):
         raise SweepError(f"{where} = {spec!r}: give a list, or a range {{start, stop, num}} "
@@ -134,6 +162,8 @@ def expand_axis(key: str, spec: Any) -> list[Any]:
         num = spec["num"]
         if not isinstance(num, int) or num < 1:
             raise SweepError(f"{where}: num = {num!r} must be an integer >= 1")
+        if num > MAX_POINTS:
+            raise SweepError(f"{where}: num = {num}; {POINTS_RULE}")
         if num == 1:
             values = [float(start)]
         else:
@@ -142,7 +172,13 @@ def expand_axis(key: str, spec: Any) -> list[Any]:
         step = spec["step"]
         if step == 0 or (stop - start) * step < 0:
             raise SweepError(f"{where}: step = {step!r} does not lead from {start!r} to {stop!r}")
+        count = (stop - start) / step + 1e-9 + 1  # float: never materialised before the cap
+        if not count <= MAX_POINTS + 1:
+            raise SweepError(f"{where}: {{start = {start!r}, stop = {stop!r}, step = {step!r}}} "
+                             f"makes {count:.3g} values; {POINTS_RULE}")
         n = int(math.floor((stop - start) / step + 1e-9)) + 1
+        if n > MAX_POINTS:
+            raise SweepError(f"{where}: {n} values; {POINTS_RULE}")
         values = [_round(start + i * step) for i in range(n)]
     all_int = all(isinstance(v, int) for v in (start, stop, spec.get("step", 0)))
     if (all_int and "step" in spec) or _is_int_key(key):
@@ -154,42 +190,70 @@ def expand_axis(key: str, spec: Any) -> list[Any]:
 def load_sweep(path: str | Path) -> Sweep:
     """Read and expand a sweep file (structure only; points are checked by :func:`plan`)."""
     path = Path(path)
+    shown = params_mod.show_path(path)
+    if path.is_dir():
+        raise SweepError(f"{shown}: is a directory, not a sweep file")
     if not path.is_file():
-        raise SweepError(f"sweep file {path} does not exist")
-    text = path.read_text()
+        raise SweepError(f"sweep file {shown} does not exist")
+    try:
+        raw = path.read_bytes()
+        text = raw.decode("utf-8")
+    except OSError as exc:
+        raise SweepError(f"{shown}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise SweepError(f"{shown}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                         f"{exc.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+        raise SweepError(f"{shown}: not valid TOML: {' '.join(str(exc).split())}") from None
     unknown = [k for k in data if k not in SWEEP_KEYS]
     if unknown:
         raise SweepError(f"{path.name}: unknown key(s) {', '.join(unknown)}; "
                          f"a sweep file has {', '.join(SWEEP_KEYS)}")
     if "experiment" not in data:
         raise SweepError(f"{path.name}: no 'experiment' (e.g. experiment = \"newton-column\")")
+    experiment = data["experiment"]
+    if not isinstance(experiment, str):
+        raise SweepError(f"{path.name}: experiment = {experiment!r}: must be a name or a .toml "
+                         "path")
+    try:  # the experiment-name rule: the name reaches every point's deck
+        params_mod.check_name(Path(experiment).stem if experiment.endswith(".toml") else experiment,
+                              "experiment")
+    except params_mod.ParameterError as exc:
+        raise SweepError(f"{path.name}: {exc}") from None
     engine = data.get("engine", "lammps")
     from granflow.decks.engines import ENGINES
-    if engine not in ENGINES:
+    if not isinstance(engine, str) or engine not in ENGINES:
         raise SweepError(f"{path.name}: engine = {engine!r}: must be one of {', '.join(ENGINES)}")
     mode = data.get("mode", "product")
-    if mode not in MODES:
+    if not isinstance(mode, str) or mode not in MODES:
         raise SweepError(f"{path.name}: mode = {mode!r}: must be one of {', '.join(MODES)}")
     np_ = data.get("np", 1)
-    if isinstance(np_, bool) or not isinstance(np_, int) or np_ < 1:
-        raise SweepError(f"{path.name}: np = {np_!r}: must be an integer >= 1")
+    if isinstance(np_, bool) or not isinstance(np_, int) or not 1 <= np_ <= MAX_NP:
+        raise SweepError(f"{path.name}: np = {np_!r}: must be an integer in 1..{MAX_NP}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise SweepError(f"{path.name}: description = {description!r}: must be text")
     base, axes_raw = data.get("base", {}), data.get("axes", {})
     if not isinstance(base, dict) or not isinstance(axes_raw, dict):
         raise SweepError(f"{path.name}: [base] and [axes] must be tables")
     both = sorted(set(base) & set(axes_raw))
     if both:
         raise SweepError(f"{path.name}: {', '.join(both)} both in [base] and [axes]: give one")
+    for key, value in base.items():
+        _check_axis_value(f"[base] {key}", key, value)
     axes = {key: expand_axis(key, spec) for key, spec in axes_raw.items()}
     if mode == "zip" and len({len(v) for v in axes.values()}) > 1:
         lengths = ", ".join(f"{k}: {len(v)}" for k, v in axes.items())
         raise SweepError(f"{path.name}: mode = \"zip\" needs axes of one length ({lengths})")
-    return Sweep(path=path, text=text, experiment=str(data["experiment"]), engine=engine,
-                 base=dict(base), axes=axes, mode=mode, np=np_,
-                 description=str(data.get("description", "")))
+    total = math.prod(len(v) for v in axes.values()) if mode == "product" else \
+        max((len(v) for v in axes.values()), default=1)
+    if total > MAX_POINTS:
+        lengths = " x ".join(f"{k}: {len(v)}" for k, v in axes.items())
+        raise SweepError(f"{path.name}: {total} points ({lengths}); {POINTS_RULE}")
+    return Sweep(path=path, text=text, experiment=experiment, engine=engine,
+                 base=dict(base), axes=axes, mode=mode, np=np_, description=description)
 
 
 # --- points and their names --------------------------------------------------------------
