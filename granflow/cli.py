@@ -1,10 +1,20 @@
-"""The ``granflow`` command: new, run, validate, dump-info, experiments."""
+"""The granflow command.
+
+One experiment, end to end: experiments, new, run, analyze, report, export, dump-info;
+the contact model's analytic checks: validate; campaigns: sweep, launch, status, collect.
+Every error ends as one "granflow: error:" line with exit status 2
+(GRANFLOW_DEBUG=1 shows the traceback).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
+import subprocess
 import sys
+import traceback
 from pathlib import Path
 from typing import Sequence
 
@@ -14,11 +24,48 @@ from granflow.engine_paths import ENGINES, EngineNotFound, available
 
 
 def _overrides(items: Sequence[str] | None) -> dict:
-    out = {}
-    for item in items or []:
-        key, value = params_mod.parse_assignment(item)
-        out[key] = value
-    return out
+    """``--set`` items as a dict: control characters and repeated keys are refused."""
+    return params_mod.parse_overrides(items)
+
+
+#: The line of each engine's ``-h`` output that carries its version.
+_ENGINE_VERSION = {
+    "lammps": re.compile(r"Massively Parallel Simulator - (.+)$"),
+    "liggghts": re.compile(r"^LIGGGHTS \(Version (.+?)[,)]"),
+}
+
+
+def engine_version(engine: str) -> str | None:
+    """The version string ``engine -h`` prints, or None when the engine is not installed."""
+    from granflow.engine_paths import engine_command, engine_env
+
+    try:
+        cmd = engine_command(engine, "none", "none")[:1] + ["-h"]
+        out = subprocess.run(cmd, env=engine_env(engine), capture_output=True, text=True,
+                             errors="replace", timeout=30, stdin=subprocess.DEVNULL).stdout
+    except (EngineNotFound, OSError, subprocess.SubprocessError):
+        return None
+    for line in out.splitlines():
+        m = _ENGINE_VERSION[engine].search(line.strip())
+        if m:
+            return m.group(1).strip()
+    return "version not printed"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: granflow's version and, where found, each engine's."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        from granflow import __version__
+
+        print(f"granflow {__version__}")
+        for engine in ENGINES:
+            print(f"  {engine:9s} {engine_version(engine) or 'not found'}")
+        parser.exit()
 
 
 def cmd_experiments(args: argparse.Namespace) -> int:
@@ -130,6 +177,9 @@ ANALYSES = {
 def cmd_analyze(args: argparse.Namespace) -> int:
     import importlib
 
+    from granflow.rundir_lock import assert_idle
+
+    assert_idle(args.run_dir, purpose="analyze it")
     experiment = templater.load_run(args.run_dir)["experiment"]
     if experiment not in ANALYSES:
         raise params_mod.ParameterError(
@@ -187,8 +237,11 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="granflow", description=__doc__)
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = argparse.ArgumentParser(prog="granflow", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action=_VersionAction,
+                    help="granflow's version and each engine's, where found")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser("experiments", help="list the experiments")
     s.set_defaults(func=cmd_experiments)
@@ -251,8 +304,15 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _one_line(exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    return text if "\n" not in text.strip() else text.strip().replace("\n", "\n  ")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from granflow.campaign.slurm import SlurmError
+    from granflow.campaign.sweep import CampaignError
     from granflow.postproc.dump import DumpError
     from granflow.postproc.errors import AnalysisError
     from granflow.postproc.series import SeriesError
@@ -261,13 +321,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except (params_mod.ParameterError, DumpError, RunError, EngineNotFound, AnalysisError,
-            SeriesError, FileExistsError, FileNotFoundError) as exc:
-        print(f"granflow: error: {exc}", file=sys.stderr)
+            SeriesError, CampaignError, SlurmError, OSError) as exc:
+        print(f"granflow: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("granflow: interrupted; `granflow run DIR --resume` continues from the last restart",
               file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug of granflow's: one line, the traceback only on request
+        if os.environ.get("GRANFLOW_DEBUG"):
+            traceback.print_exc()
+        print(f"granflow: internal error ({type(exc).__name__}: {_one_line(exc)}); please "
+              "report it with the command line (GRANFLOW_DEBUG=1 shows the traceback)",
+              file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

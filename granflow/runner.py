@@ -25,7 +25,6 @@ deck that ran, and ``deck_edited`` says whether ``in.<engine>`` differs from the
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -218,12 +217,7 @@ def run_experiment(run_dir: Path, rec: dict[str, Any]) -> str | params_mod.Exper
     if Path(file).name != file or not path.is_file() or path.is_symlink():
         raise RunError(f"{run_dir}: params.json names the experiment file {file!r}, which is "
                        "not a regular file in the run directory", {})
-    exp = params_mod.load_experiment(path)
-    meta = params_mod.tomllib.loads(path.read_text()).get("experiment", {})
-    stem = name.replace("-", "_")  # the defaults load_experiment takes from the file name
-    return dataclasses.replace(exp, name=name,
-                               template=rec.get("template") or meta.get("template", stem),
-                               recipe=meta.get("recipe", stem))
+    return params_mod.load_experiment(path, name=name)
 
 
 def _resume_deck(run_dir: Path, rec: dict[str, Any]) -> tuple[str, int]:

@@ -121,7 +121,7 @@ def test_new_writes_params_and_deck_only_and_refuses_overwrite(tmp_path):
     out = tmp_path / "run"
     r = granflow("new", "binary-collision", "-o", str(out), "--engine", "liggghts", "--set", "mu=0.3")
     assert r.returncode == 0, r.stderr
-    assert sorted(f.name for f in out.iterdir()) == ["in.liggghts", "params.json"]
+    assert sorted(f.name for f in out.iterdir()) == ["experiment.toml", "in.liggghts", "params.json"]
     rec = json.loads((out / "params.json").read_text())
     assert rec["values"]["mu"] == 0.3 and rec["engine"] == "liggghts"
     assert rec["derived"]["t_c"] > 0 and rec["units"]["kn"] == "N/m"

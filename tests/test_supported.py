@@ -6,7 +6,8 @@ The thesis's periodic cell (L = 25d, h0 = 30d: 750 grains of ±20 % in size, k_n
 - V0 = 16 m/s, 1 s: the supported regime (fig. 7.7b) — a dilute basal layer under a dense
   plug that slides like a block, V_x(t) and E_c(D) linear (§7.3.1);
 - V0 = 1 m/s, 0.4 s: dense from the base up (fig. 7.7a); the flow stops;
-- h0 = 5d, V0 = 100 m/s, 0.3 s (125 grains): gaseous, no dense plug (fig. 7.7c).
+- h0 = 5d, V0 = 100 m/s, 0.3 s (125 grains, k_n raised to 156 250 N/m): gaseous, no dense
+  plug (fig. 7.7c).
 
 About 20-40 s of wall time per engine on 2 ranks.
 """
@@ -29,7 +30,12 @@ from conftest import ENGINE_PARAMS, granflow
 CASES = {
     "supported": {"v0": 16.0, "t_end": 1.0},
     "dense": {"v0": 1.0, "t_end": 0.4},
-    "gaseous": {"v0": 100.0, "h0": "5d", "t_end": 0.3},
+    # At the default kn = 4000 N/m a grain at 100 m/s can compress a contact by up to
+    # v0 sqrt(m/kn) = 5 d: one went through the base and was lost (the decks stop on a lost
+    # grain). kn is raised so that v0 sqrt(m/kn) = 0.8 d, as in the supported case (16 m/s
+    # at 4000 N/m), with the same e_n and dt = t_c/50.
+    "gaseous": {"v0": 100.0, "h0": "5d", "t_end": 0.3, "kn": 156250.0, "e_n": 0.895,
+                "dt": "tc/50"},
 }
 #: μ_eff band for the supported run: the thesis's 0.35–0.45 (μ_micro in 0.1–1, V0 = 10 m/s,
 #: §7.3.2) widened by 0.05 each side for this cell: 750 grains fitted over ≈ 0.8 s, i.e.
