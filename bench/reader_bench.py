@@ -25,7 +25,7 @@ and the sum of x over all frames (every Python reader must find the same sum). R
   the positions (OVITO parses all columns; it scans the file for frames first).
 
 Also timed, in this process: the SSH profile binning of one frame (every per-frame profile
-of ``postproc.ssh.analyze_run``: the slab means of 8 fields along y, V_x along z, the
+of ``postproc.ssh_periodic.analyze_run``: the slab means of 8 fields along y, V_x along z, the
 packing fraction on the coarse, fine and z slabs, wall slip, the three granular
 temperatures), best of 5, against the time it takes to read that frame.
 
@@ -283,10 +283,10 @@ def missing_module(name: str) -> str | None:
 
 
 def ssh_profiles_one_frame(f, d: float, L: float, W: float) -> int:
-    """Every per-frame profile of ``postproc.ssh.analyze_run`` on one frame (y up, z across);
+    """Every per-frame profile of ``postproc.ssh_periodic.analyze_run`` on one frame (y up, z across);
     returns the number of slabs (so the work cannot be skipped)."""
     from granflow.postproc import profiles
-    from granflow.postproc.ssh import COARSE_BIN_D, FINE_BIN_D, Z_BIN_D
+    from granflow.postproc.ssh_periodic import COARSE_BIN_D, FINE_BIN_D, Z_BIN_D
 
     y, z, r = f["y"], f["z"], f["radius"]
     top = y.max() + d
@@ -521,7 +521,7 @@ def main(argv: list[str] | None = None) -> int:
     res["loadavg_end"] = list(os.getloadavg())
     res["busy_cores_start"] = busy0
     if args.out:
-        from granflow.io import atomic_write_text
+        from granflow.core.io import atomic_write_text
 
         atomic_write_text(args.out, json.dumps(res, indent=2) + "\n")
     print_table(res)

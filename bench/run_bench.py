@@ -51,10 +51,12 @@ from typing import Any
 import numpy as np
 
 from granflow import runner
+from granflow.core import rundir
+from granflow.core.io import atomic_write_text
+from granflow.core.rundir import RunDir
 from granflow.decks import params as params_mod
 from granflow.decks import templater
-from granflow.engine_paths import available, engine_command, engine_env
-from granflow.io import atomic_write_text
+from granflow.engines import available, engine_command, engine_env
 from granflow.postproc.dump import iter_frames
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -178,7 +180,7 @@ STYLES: dict[str, list[tuple[str, dict[str, Any], str]]] = {
                ("granular", {"pair_fast": False}, "lammps_granular.in")],
     "liggghts": [("hooke/stiffness", {}, "liggghts.in")],
 }
-#: Goals of issue 7: generated / reference >= 0.95; 2 ranks / 1 rank >= 1.7.
+#: Throughput goals (bench/README.md): generated / reference >= 0.95; 2 ranks / 1 rank >= 1.7.
 GOAL_RATIO, GOAL_SPEEDUP = 0.95, 1.7
 #: The time steps compared for simulated time per wall hour: the default and the thesis's.
 DT_DEFAULT, DT_THESIS = "tc/50", "tc/730"
@@ -299,11 +301,11 @@ def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
         rec = runner.run(settle_dir, np=np_settle, progress=False)
         info = parse_log(settle_dir / rec["log"])
         check_atoms(info, natoms, f"{engine} settling run")
-        restarts = sorted((settle_dir / templater.RESTART_DIR).glob(f"restart.*.{engine}"))
+        restarts = sorted((settle_dir / rundir.RESTART_DIR).glob(f"restart.*.{engine}"))
         if not restarts:
             raise RuntimeError(f"{settle_dir}: the settling run wrote no restart file")
         restart = restarts[-1]
-        dump = settle_dir / templater.load_run(settle_dir)["run"]["dump_file"]
+        dump = settle_dir / RunDir(settle_dir).params()["run"]["dump_file"]
         state = settled_state(dump, p0["d"], plan0["box"])
         result["engine_version"] = rec["engine_version"]
         result["settle"] = {"np": np_settle, "wall_time_s": rec["wall_time_s"],
@@ -333,8 +335,8 @@ def engine_bench(engine: str, ranks: list[int], steps: int, repeat: int,
                 if kind == "generated":
                     templater.write_run_dir(what, engine, run_dir)
                     if restart is not None:
-                        (run_dir / templater.RESTART_DIR).mkdir()
-                        shutil.copy2(restart, run_dir / templater.RESTART_DIR / restart.name)
+                        (run_dir / rundir.RESTART_DIR).mkdir()
+                        shutil.copy2(restart, run_dir / rundir.RESTART_DIR / restart.name)
                     r = _timed_run(engine, run_dir, n, restart, steps, natoms, where)
                 else:
                     run_dir.mkdir(parents=True)

@@ -21,7 +21,7 @@ from typing import Any
 from . import tuning
 from .params import Params
 
-ENGINES = ("lammps", "liggghts")
+from granflow.engines import ENGINES  # noqa: E402,F401  (the engines the decks are written for)
 #: Default atom types: 1 = grains, 2 = walls (LIGGGHTS walls need a type for their material).
 DEFAULT_MATERIALS = ("grain", "wall")
 #: Materials a type may have: grains (free or frozen base grains) touch each other with μ

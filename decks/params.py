@@ -28,6 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from granflow.core.errors import GranflowError
+from granflow.engines import engine as get_engine
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -38,11 +41,13 @@ from .tuning import lammps_pair_style
 
 EXPERIMENTS_DIR = Path(__file__).parent / "experiments"
 TEMPLATES_DIR = Path(__file__).parent / "templates"
-#: Default time step as a fraction of the grain–grain collision time (issue 2).
+#: Default time step as a fraction of the grain–grain collision time (what it changes against
+#: the thesis's t_c/730: validation/dt_comparison.md).
 DEFAULT_DT_FRACTION = 50.0
 #: Largest accepted time step, as a fraction of t_c.
 MAX_DT_FRACTION = 10.0
-#: Explicit-integration limit of a tangential dashpot on a history contact (engine notes).
+#: Explicit-integration limit of a tangential dashpot on a history contact, γ_t dt/m_t
+#: (docs/engine-notes.md: above it LIGGGHTS blows up and LAMMPS loses the friction).
 MAX_TANGENTIAL_STABILITY = 2.0
 
 # --- what the engines accept, and granflow's own caps ------------------------------------
@@ -74,7 +79,7 @@ MAX_MAGNITUDE = 1e100
 MAX_SIZE_CLASSES = 100
 
 
-class ParameterError(ValueError):
+class ParameterError(GranflowError, ValueError):
     """A parameter broke a rule; the message is one line naming key, value and rule."""
 
 
@@ -753,10 +758,11 @@ def resolve(
             raise ParameterError(
                 f"{key} = {given[key]} = {values[key] / d:.3g}d is below one grain diameter"
             )
-    if values.get("dump_format") == "binary" and engine == "liggghts":
+    if values.get("dump_format") == "binary" and not get_engine(engine).binary_dump_names_columns:
         raise ParameterError(
-            "dump_format = 'binary': LIGGGHTS 3.8 binary dumps carry no column names, so the "
-            "analyses cannot read them; use dump_format = 'text' with engine liggghts")
+            f"dump_format = 'binary': {get_engine(engine).label} binary dumps carry no column "
+            f"names, so the analyses cannot read them; use dump_format = 'text' with engine "
+            f"{engine}")
     seed = values.get("seed")
     if (engine == "liggghts" and seed is not None and exp.template in liggghts_seed_templates()
             and not (seed > LIGGGHTS_MIN_SEED and _is_prime(seed))):

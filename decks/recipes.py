@@ -16,6 +16,8 @@ import functools
 import math
 from typing import Any, Callable
 
+from granflow.core.rundir import SERIES_FILE
+
 from .params import (GRAINS_RULE, LISTED_RULE, MAX_GRAINS, MAX_INT, MAX_LISTED_GRAINS,
                      ParameterError, Params, check_plan)
 
@@ -181,6 +183,22 @@ def bench_box(p: Params) -> dict[str, Any]:
         "thermo_every": p.values.get("thermo_every", max(1, timed // 20)),
     }
 
+#: The dump columns of each template, written once here for both engines. ("wall", NAME)
+#: stands for the contact force side wall NAME stores per grain, whose columns are the
+#: engine's (granflow.engines.Engine.wall_force_columns); the analyses read them through
+#: the same engine object (Engine.wall_contacts).
+_MOVING_3D = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz", "radius")
+_MOVING_2D = ("id", "type", "x", "y", "vx", "vy", "omegaz", "radius", "mass")
+DUMP_COLUMNS: dict[str, tuple] = {
+    "axis_grains": ("id", "type", "x", "y", "z", "vx", "vy", "vz"),
+    "bench_box": _MOVING_3D,
+    "ssh_periodic": (*_MOVING_3D, "c_nc", ("wall", "side_lo"), ("wall", "side_hi")),
+    "ssh_open": (*_MOVING_3D, "c_nc"),
+    "supported_periodic": _MOVING_2D,
+    "supported_open": _MOVING_2D,
+    "avalanche": _MOVING_2D,
+}
+
 
 RECIPES: dict[str, Recipe] = {
     "binary_collision": binary_collision,
@@ -190,8 +208,7 @@ RECIPES: dict[str, Recipe] = {
 
 
 #: Time series (kinetic energies, Σ v_x) written by the flow experiments; a resumed run
-#: writes ``series.<step>.dat`` beside it.
-SERIES_FILE = "series.dat"
+#: writes ``series.<step>.dat`` beside it (granflow.core.rundir.series_name).
 
 
 def output_plan(p: Params, dt: float, steps: int, *, dump_frames: int, series_samples: int,

@@ -26,23 +26,18 @@ from typing import Any
 
 import jinja2
 
+from granflow.core.rundir import EXPERIMENT_FILE, PARAMS_FILE, RESTART_DIR, deck_name, series_name
+from granflow.engines import engine as get_engine
+
 from .engines import DEFAULT_MATERIALS, ENGINES, contact_context
-from .params import Params, ParameterError
-from .recipes import RECIPES
+from .params import ParameterError, Params
+from .recipes import DUMP_COLUMNS, RECIPES
 
 TEMPLATES_DIR = Path(__file__).parent / "templates"
-PARAMS_FILE = "params.json"
 DUMP_FILE = "dump.atoms"
 #: Dump file name per ``dump_format``: LAMMPS writes ``dump custom`` in binary when the
 #: name ends in ``.bin`` (postproc.dump reads both, by their first bytes).
 DUMP_FILES = {"text": DUMP_FILE, "binary": DUMP_FILE + ".bin"}
-#: Default ``dump_format`` per engine: binary where the binary dump names its columns
-#: (LAMMPS); LIGGGHTS 3.8's binary dump has no column names, so text there.
-DEFAULT_DUMP_FORMAT = {"lammps": "binary", "liggghts": "text"}
-RESTART_DIR = "restart"
-#: The experiment file, copied into every run directory (a resume or a rerun needs it even
-#: when the run was made from a user's TOML that has since moved or changed).
-EXPERIMENT_FILE = "experiment.toml"
 
 # LAMMPS and LIGGGHTS execute `shell`, `include`, `python`, expand `$x`/`${x}` and continue
 # lines on `&`: every string that reaches a deck from outside the templates is checked
@@ -56,10 +51,6 @@ SAFE_WORD = re.compile(r"[A-Za-z0-9_]{1,64}")
 #: Commands no template writes: a rendered deck whose line starts with one is refused.
 _FORBIDDEN_COMMANDS = re.compile(r"^\s*(shell|include|python|plugin|label\s+\S*\s*\$)\b",
                                  re.MULTILINE)
-
-
-def deck_name(engine: str) -> str:
-    return f"in.{engine}"
 
 
 def _num(x: Any) -> str:
@@ -85,13 +76,9 @@ def granflow_version() -> str:
 
 def dump_file_name(p: Params, engine: str | None = None) -> str:
     """The dump file of a run: ``dump_format`` if given, else the engine's default."""
-    fmt = p.values.get("dump_format") or DEFAULT_DUMP_FORMAT.get(engine or "", "text")
+    fmt = p.values.get("dump_format") or (get_engine(engine).default_dump_format
+                                          if engine else "text")
     return DUMP_FILES[fmt]
-
-
-def dump_path(run_dir: str | Path) -> Path:
-    """The dump file of a written run directory (its name is in ``params.json``)."""
-    return Path(run_dir) / load_run(run_dir)["run"]["dump_file"]
 
 
 def run_plan(p: Params, engine: str | None = None) -> dict[str, Any]:
@@ -141,6 +128,14 @@ def check_parameter_strings(values: dict[str, Any]) -> None:
                                  "(letters, digits, '_')")
 
 
+def dump_columns(template: str, engine: str) -> list[str]:
+    """The dump columns of ``template`` on ``engine`` (:data:`recipes.DUMP_COLUMNS`)."""
+    out: list[str] = []
+    for col in DUMP_COLUMNS[template]:
+        out += get_engine(engine).wall_force_columns(col[1]) if isinstance(col, tuple) else [col]
+    return out
+
+
 def render(p: Params, engine: str, *, restart_file: str | None = None,
            restart_step: int | None = None) -> str:
     """The deck text for ``engine``; with ``restart_file`` a deck that resumes from it.
@@ -162,8 +157,7 @@ def render(p: Params, engine: str, *, restart_file: str | None = None,
     ctx.update(contact_context(p, engine, tuple(plan.get("materials", DEFAULT_MATERIALS))))
     ctx.update(plan)
     if restart_file and "series_file" in plan:
-        stem, _, ext = plan["series_file"].rpartition(".")
-        ctx["series_file"] = f"{stem}.{restart_step}.{ext}"
+        ctx["series_file"] = series_name(restart_step)
     ctx.update(
         experiment=p.experiment.name,
         engine=engine,
@@ -172,6 +166,7 @@ def render(p: Params, engine: str, *, restart_file: str | None = None,
         restart_dir=RESTART_DIR,
         dimension=p.experiment.dimension,
     )
+    ctx["dump_columns"] = " ".join(dump_columns(p.experiment.template, engine))
     check_parameter_strings(p.values)
     check_deck_strings(ctx)
     text = template.render(**ctx)
@@ -252,7 +247,7 @@ def _refuse_replacing(out: Path) -> None:
     if not (out / PARAMS_FILE).is_file():
         raise FileExistsError(f"{out} is not empty and is not a granflow run directory (no "
                               f"{PARAMS_FILE}); refusing to replace it, even with --force")
-    from granflow.rundir_lock import assert_idle
+    from granflow.core.lock import assert_idle
 
     assert_idle(out, purpose="replace it")
 
@@ -316,18 +311,3 @@ def write_run_dir(p: Params, engine: str, out: str | Path, *, force: bool = Fals
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
-
-
-def load_run(run_dir: str | Path) -> dict[str, Any]:
-    """The ``params.json`` record of a run directory."""
-    path = Path(run_dir) / PARAMS_FILE
-    if not path.is_file():
-        raise FileNotFoundError(f"{run_dir} is not a granflow run directory (no {PARAMS_FILE})")
-    try:
-        rec = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ParameterError(f"{path}: not a readable params.json ({exc})") from None
-    if not isinstance(rec, dict) or not {"experiment", "engine", "run", "values"} <= set(rec):
-        raise ParameterError(f"{path}: not a granflow params.json (missing experiment, engine, "
-                             "run or values)")
-    return rec

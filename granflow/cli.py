@@ -11,45 +11,23 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
-import subprocess
 import sys
 import traceback
 from pathlib import Path
 from typing import Sequence
 
+from granflow.core import rundir
+from granflow.core.errors import GranflowError, UsageError
+from granflow.core.rundir import RunDir
 from granflow.decks import params as params_mod
 from granflow.decks import templater
-from granflow.engine_paths import ENGINES, EngineNotFound, available
+from granflow.engines import ENGINES, EngineNotFound, available
+from granflow.engines import engine as get_engine
 
 
 def _overrides(items: Sequence[str] | None) -> dict:
     """``--set`` items as a dict: control characters and repeated keys are refused."""
     return params_mod.parse_overrides(items)
-
-
-#: The line of each engine's ``-h`` output that carries its version.
-_ENGINE_VERSION = {
-    "lammps": re.compile(r"Massively Parallel Simulator - (.+)$"),
-    "liggghts": re.compile(r"^LIGGGHTS \(Version (.+?)[,)]"),
-}
-
-
-def engine_version(engine: str) -> str | None:
-    """The version string ``engine -h`` prints, or None when the engine is not installed."""
-    from granflow.engine_paths import engine_command, engine_env
-
-    try:
-        cmd = engine_command(engine, "none", "none")[:1] + ["-h"]
-        out = subprocess.run(cmd, env=engine_env(engine), capture_output=True, text=True,
-                             errors="replace", timeout=30, stdin=subprocess.DEVNULL).stdout
-    except (EngineNotFound, OSError, subprocess.SubprocessError):
-        return None
-    for line in out.splitlines():
-        m = _ENGINE_VERSION[engine].search(line.strip())
-        if m:
-            return m.group(1).strip()
-    return "version not printed"
 
 
 class _VersionAction(argparse.Action):
@@ -64,14 +42,29 @@ class _VersionAction(argparse.Action):
 
         print(f"granflow {__version__}")
         for engine in ENGINES:
-            print(f"  {engine:9s} {engine_version(engine) or 'not found'}")
+            print(f"  {engine:9s} {get_engine(engine).version() or 'not found'}")
         parser.exit()
 
 
 def cmd_experiments(args: argparse.Namespace) -> int:
+    from granflow.experiments import unit
+
+    rows = []
     for name in params_mod.list_experiments():
-        exp = params_mod.load_experiment(name)
-        print(f"{name:20s} {exp.section:16s} {exp.description}")
+        u, exp = unit(name), params_mod.load_experiment(name)
+        collect, fit = u.campaign()
+        has = [label for label, ok in (("analyze", u.has_analysis), ("checks", u.has_checks),
+                                       ("collect", collect), ("campaign fit", fit),
+                                       (f"report ({u.report})", u.report),
+                                       (f"make {u.make_target}", u.make_target)) if ok]
+        rows.append({"name": name, "section": exp.section, "description": exp.description,
+                     "role": u.role, "engines": list(u.engines()), "has": has})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for r in rows:
+        print(f"{r['name']:20s} {r['section']:16s} {r['description']}")
+        print(f"{'':20s} {r['role']}: {', '.join(r['engines'])}; {', '.join(r['has']) or 'run only'}")
     return 0
 
 
@@ -98,9 +91,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from granflow import runner
 
     rec = runner.run(args.run_dir, np=args.np, resume=args.resume,
-                     progress=False if args.quiet else None)
+                     progress=False if args.quiet else None, lmp=args.lmp,
+                     liggghts=args.liggghts, mpirun=args.mpirun)
     print(f"{rec['state']}: {rec['engine_version']}, {rec['last_step']} steps in "
-          f"{rec['wall_time_s']:.1f} s; see {Path(args.run_dir) / runner.RUN_FILE}")
+          f"{rec['wall_time_s']:.1f} s; see {Path(args.run_dir) / rundir.RUN_FILE}")
     return 0
 
 
@@ -157,41 +151,26 @@ def _window(text: str | None) -> tuple[float, float] | None:
     try:
         t0, t1 = (float(x) for x in text.split(":"))
     except ValueError:
-        raise params_mod.ParameterError(f"--window {text!r}: expected T0:T1 in seconds") from None
+        raise UsageError(f"--window {text!r}: expected T0:T1 in seconds") from None
     if not t1 > t0 >= 0:
-        raise params_mod.ParameterError(f"--window {text!r}: needs 0 <= T0 < T1")
+        raise UsageError(f"--window {text!r}: needs 0 <= T0 < T1")
     return t0, t1
 
 
-#: experiment -> (module of granflow.postproc with analyze_run/write_analysis/summary, the
-#: options its analyze_run takes)
-ANALYSES = {
-    "ssh-periodic": ("ssh", ("window", "steady_tol")),  # §5.2.2, ch. 6
-    "ssh-open": ("ssh_open", ("window", "steady_tol")),  # §5.2.1, §5.3
-    "supported-periodic": ("supported", ("window",)),  # ch. 7
-    "supported-open": ("jam_front", ()),  # §7.1
-    "avalanche": ("runout", ()),  # §7.4.3
-}
-
-
 def cmd_analyze(args: argparse.Namespace) -> int:
-    import importlib
-
-    from granflow.rundir_lock import assert_idle
+    from granflow.core.lock import assert_idle
+    from granflow.experiments import unit
 
     assert_idle(args.run_dir, purpose="analyze it")
-    experiment = templater.load_run(args.run_dir)["experiment"]
-    if experiment not in ANALYSES:
-        raise params_mod.ParameterError(
-            f"{args.run_dir}: no analysis for experiment {experiment} (analyses: {', '.join(ANALYSES)}; "
-            "validation runs: granflow validate)")
-    name, accepted = ANALYSES[experiment]
+    experiment = RunDir(args.run_dir).params()["experiment"]
+    u = unit(experiment)
+    mod = u.analysis()
+    accepted = u.analysis_options
     given = {"window": _window(args.window), "steady_tol": args.steady_tol}
     for option, value in given.items():
         if value is not None and option not in accepted:
-            raise params_mod.ParameterError(
+            raise UsageError(
                 f"--{option.replace('_', '-')} does not apply to the {experiment} analysis")
-    mod = importlib.import_module(f"granflow.postproc.{name}")
     a = mod.analyze_run(args.run_dir, **{k: v for k, v in given.items() if k in accepted})
     out = mod.write_analysis(a, args.run_dir, plots=not args.no_plots)
     print(f"{args.run_dir}: {mod.summary(a)}\n  wrote {out}/")
@@ -199,6 +178,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from granflow.experiments import unit
     from granflow.postproc.report import write_report
 
     if len(args.run_dirs) == 1 and (Path(args.run_dirs[0]) / "campaign.json").is_file():
@@ -206,11 +186,15 @@ def cmd_report(args: argparse.Namespace) -> int:
 
         print(f"wrote {write_campaign_report(args.run_dirs[0])}")
         return 0
+    kinds = {unit(RunDir(r).params()["experiment"]).report for r in args.run_dirs}
+    if len(kinds) != 1 or None in kinds:
+        names = sorted({RunDir(r).params()["experiment"] for r in args.run_dirs})
+        raise UsageError(f"report compares runs of one kind: ssh-periodic runs (the SSH "
+                         f"equation) or avalanche runs (runout against N); given {', '.join(names)}")
+    if kinds == {"avalanche"}:
+        from granflow.postproc import avalanche  # α, β, <v>_max, L_max vs N (figs. 7.17-7.19)
 
-    if all(templater.load_run(r)["experiment"] == "avalanche" for r in args.run_dirs):
-        from granflow.postproc import runout  # α, β, <v>_max, L_max vs N (figs. 7.17-7.19)
-
-        rows = runout.write_report(args.run_dirs, args.output)["rows"]
+        rows = avalanche.write_report(args.run_dirs, args.output)["rows"]
         for r in rows:
             print(f"  N = {r['N']}: alpha = {r['alpha']:.3f}, beta = {r['beta']:.3f}, "
                   f"<v>_max = {r['v_mean_max_m_per_s']:.3g} m/s, L_max = {r['L_max_d']:.0f} d")
@@ -229,10 +213,20 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from granflow.postproc.export import export_vtk
+    from granflow.postproc.export import export
 
-    out = export_vtk(args.run_dir, args.output)
-    print(f"wrote {out}/ (open grains.pvd in ParaView; walls.vtu holds the walls)")
+    done = export(args.inputs, args.output, meshes=args.mesh or (), jobs=args.jobs,
+                  force=args.force, progress=False if args.quiet else None, dt=args.dt,
+                  columns=args.columns.split() if args.columns else None,
+                  compress=args.compress)
+    for e in done:
+        lo, hi = e.atoms
+        atoms = f"{lo}" if lo == hi else f"{lo}-{hi}"
+        extra = [f for f in e.files if not f.startswith("frame_") and f != "grains.pvd"]
+        when = {"time": "the dump's times", "dt": "timestep x dt"}.get(e.time_source, "timesteps")
+        print(f"wrote {e.out}/: {e.frames} frame{'s' * (e.frames != 1)} of {atoms} grains "
+              f"(grains.pvd, times: {when})"
+              + (f"; {', '.join(extra)}" if extra else ""))
     return 0
 
 
@@ -243,7 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="granflow's version and each engine's, where found")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    s = sub.add_parser("experiments", help="list the experiments")
+    s = sub.add_parser("experiments", help="list the experiments and what each has (engines, "
+                       "analysis, checks, campaign rows and fit, report, make target)")
+    s.add_argument("--json", action="store_true", help="one JSON list")
     s.set_defaults(func=cmd_experiments)
 
     s = sub.add_parser("new", help="write a run directory (parameters + deck)")
@@ -258,7 +254,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("run_dir")
     s.add_argument("--np", type=int, default=1, help="MPI ranks")
     s.add_argument("--resume", action="store_true", help="resume from the newest restart file")
-    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    s.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress (a bar on a terminal, else plain lines on stdout)")
+    s.add_argument("--lmp", metavar="PATH", help="the LAMMPS executable (default: "
+                   "$GRANFLOW_LMP, granflow.toml, ~/.config/granflow/config.toml, the wheel's)")
+    s.add_argument("--liggghts", metavar="PATH", help="the LIGGGHTS executable (default: "
+                   "$GRANFLOW_LIGGGHTS, the config files, liggghts on PATH)")
+    s.add_argument("--mpirun", metavar="'CMD'", help="the MPI launcher, e.g. 'srun --mpi=pmix' "
+                   "(split with shlex; '-n NP' appended unless it says {np}; default: "
+                   "$GRANFLOW_MPIRUN, the config files, srun in a Slurm job, else mpiexec)")
     s.set_defaults(func=cmd_run)
 
     s = sub.add_parser("validate", help="analytic checks of the contact model on real engines")
@@ -281,10 +285,29 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", action="store_true")
     s.set_defaults(func=cmd_analyze)
 
-    s = sub.add_parser("export", help="write a run's dump as a ParaView time series (VTK)")
-    s.add_argument("run_dir")
+    s = sub.add_parser("export", help="any LAMMPS/LIGGGHTS dump (text, gzip, binary) or run "
+                       "directory as a ParaView time series (VTK)",
+                       description="Write one .vtu per frame and a grains.pvd time index. "
+                       "Dump files given together are one series (e.g. dump*.liggghts); each "
+                       "run directory is its own, with its walls (walls.vtu, wall_*.vtu) and "
+                       "fixed base grains (base.vtu).")
+    s.add_argument("inputs", nargs="+", metavar="DUMP_OR_RUN_DIR")
     s.add_argument("--vtk", action="store_true", default=True, help="VTK .vtu + .pvd (the default)")
-    s.add_argument("-o", "--output", help="output folder (default RUN_DIR/vtk)")
+    s.add_argument("-o", "--output", help="output folder (default: RUN_DIR/vtk, or vtk/ beside "
+                   "the dump; with several series, one subfolder each)")
+    s.add_argument("--mesh", action="append", metavar="STL", help="a wall mesh (STL) to write "
+                   "as wall_NAME.vtu; repeatable")
+    s.add_argument("-j", "--jobs", type=int, default=None, metavar="N",
+                   help="worker processes (default: the CPUs this process may use, for "
+                   "32 MB of dump or more; below, none)")
+    s.add_argument("--force", action="store_true",
+                   help="replace an earlier export in the output folder")
+    s.add_argument("--dt", type=float, help="timestep length: the .pvd times are timestep x DT "
+                   "where the dump has no times")
+    s.add_argument("--columns", metavar="'id type x ...'",
+                   help="column names of a LIGGGHTS binary dump (it stores none)")
+    s.add_argument("--compress", action="store_true", help="zlib-compress the .vtu arrays")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar or lines")
     s.set_defaults(func=cmd_export)
 
     s = sub.add_parser("report", help="SSH equation, ξ and Q(W) over several analysed runs, "
@@ -298,7 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_dump_info)
 
-    from granflow.campaign.cli import register as register_campaign  # sweep, launch, status, collect
+    from granflow.campaign.cli import \
+        register as register_campaign  # sweep, launch, status, collect
 
     register_campaign(sub)
     return ap
@@ -311,22 +335,15 @@ def _one_line(exc: BaseException) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from granflow.campaign.slurm import SlurmError
-    from granflow.campaign.sweep import CampaignError
-    from granflow.postproc.dump import DumpError
-    from granflow.postproc.errors import AnalysisError
-    from granflow.postproc.series import SeriesError
-    from granflow.runner import RunError
-
     try:
         return args.func(args)
-    except (params_mod.ParameterError, DumpError, RunError, EngineNotFound, AnalysisError,
-            SeriesError, CampaignError, SlurmError, OSError) as exc:
+    except (GranflowError, OSError) as exc:  # every error a user can act on
         print(f"granflow: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("granflow: interrupted; `granflow run DIR --resume` continues from the last restart",
-              file=sys.stderr)
+        hint = {"run": "; `granflow run DIR --resume` continues from the last restart",
+                "launch": "; launch again to finish the campaign"}.get(args.command, "")
+        print(f"granflow: interrupted{hint}", file=sys.stderr)
         return 130
     except Exception as exc:  # a bug of granflow's: one line, the traceback only on request
         if os.environ.get("GRANFLOW_DEBUG"):

@@ -3,7 +3,7 @@
 The engine can finish cleanly and still not have done what the parameters asked: both
 engines insert fewer grains than requested, with only a warning, when the inlet is
 congested (LAMMPS ``fix deposit``: "Particle deposition was unsuccessful"; LIGGGHTS:
-"Less insertions than requested"). :func:`inflow_rate` measures the rate actually
+"Less insertions than requested"). :func:`granflow.postproc.series.inflow_rate` measures the rate actually
 achieved from the run's time series; the runner fails the run when it falls short of the
 requested Q by more than ``q_tolerance``.
 """
@@ -15,17 +15,10 @@ from typing import Any, Callable
 
 import numpy as np
 
+from granflow.postproc.series import inflow_rate
+
 #: Default largest shortfall of the achieved inflow rate, as a fraction of Q.
 Q_TOLERANCE = 0.05
-
-
-def inflow_rate(time: np.ndarray, n_in: np.ndarray, t_stop: float) -> float:
-    """Achieved inflow rate (grains/s): least-squares slope of the cumulative count of
-    inserted grains n_in(t) over the samples with t ≤ t_stop."""
-    keep = time <= t_stop * (1 + 1e-9)
-    if keep.sum() < 2:
-        raise ValueError("fewer than two time-series samples while the inflow runs")
-    return float(np.polyfit(time[keep], n_in[keep], 1)[0])
 
 
 def check_inflow(run_dir: Path, rec: dict[str, Any], since_step: int | None = None

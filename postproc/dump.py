@@ -50,7 +50,7 @@ column-name lengths must fit in the rest of the file. A directory, a device or a
 that is neither text, gzip nor binary is refused by name. A cut or damaged gzip stream
 yields every frame decoded before the damage, then the DumpError of the frame it is in.
 
-How the text is parsed fast (issue 7). The header lines are few and read one by one.
+How the text is parsed fast. The header lines are few and read one by one.
 The atom block of a frame is located as bytes in the read buffer (up to the next
 ``ITEM:`` line, found with ``bytes.find``) and parsed whole, in place. Candidates
 measured on one 60 000-atom, 12-column block (6 MB of ``%g`` text, this 2-core machine
@@ -101,6 +101,8 @@ from typing import IO, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
+from granflow.core.errors import GranflowError
+
 __all__ = [
     "DumpError", "Frame", "iter_frames", "read_frames", "dump_info", "map_frames",
     "dump_format", "frame_offsets", "truncate_frames", "TEXT_PARSERS", "available_parsers",
@@ -133,7 +135,7 @@ def _expected(stage: int) -> str:
     return f"'ITEM: {_ORDER[max(stage + 1, _ORDER.index('TIMESTEP'))]}'"
 
 
-class DumpError(ValueError):
+class DumpError(GranflowError, ValueError):
     """A dump file that cannot be read; names the file, frame index and line number
     (for a binary dump ``line`` is None and ``offset`` is the byte offset)."""
 

@@ -1,6 +1,6 @@
 """A small compiled kernel that parses a text dump's atom block into float64 columns.
 
-Why a kernel (issue 7): the goal is twice OVITO's text throughput, and OVITO parses with
+Why a kernel: the goal is twice OVITO's text throughput (bench/README.md), and OVITO parses with
 C++ on every core. The libraries measured here top out below that on one 60 000-atom
 frame (polars ~280 MB/s per thread, pyarrow ~180, pandas ~190, numpy 100–110; see
 ``postproc/dump.py``), and part of their time goes to building a DataFrame we then take

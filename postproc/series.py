@@ -16,10 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from granflow.core.errors import GranflowError
+from granflow.core.rundir import RunDir
+
 SERIES_GLOB = "series*.dat"
 
 
-class SeriesError(ValueError):
+class SeriesError(GranflowError, ValueError):
     """A series file is missing or unreadable."""
 
 
@@ -81,8 +84,7 @@ def _carry_counters(before: np.ndarray, after: np.ndarray, restart_step: int,
 def read_series(run_dir: str | Path, dt: float) -> Series:
     """The run's time series, pieces of resumed runs joined in step order."""
     run_dir = Path(run_dir)
-    paths = sorted(run_dir.glob(SERIES_GLOB),
-                   key=lambda p: int(p.name.split(".")[1]) if p.name.count(".") == 2 else -1)
+    paths = RunDir(run_dir).series_files()
     if not paths:
         raise SeriesError(f"{run_dir}: no time series ({SERIES_GLOB}); did the run start?")
     names, pieces = None, []
@@ -110,3 +112,12 @@ def read_series(run_dir: str | Path, dt: float) -> Series:
     step = table[:, 0].astype(np.int64)
     cols = {_short(name): table[:, j] for j, name in enumerate(names) if j > 0}
     return Series(step=step, time=step * dt, columns=cols)
+
+
+def inflow_rate(time: np.ndarray, n_in: np.ndarray, t_stop: float) -> float:
+    """Achieved inflow rate (grains/s): least-squares slope of the cumulative count of
+    inserted grains n_in(t) over the samples with t ≤ t_stop."""
+    keep = time <= t_stop * (1 + 1e-9)
+    if keep.sum() < 2:
+        raise ValueError("fewer than two time-series samples while the inflow runs")
+    return float(np.polyfit(time[keep], n_in[keep], 1)[0])

@@ -31,6 +31,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 from granflow import runner
+from granflow.core.rundir import RunDir
 from granflow.decks import params as params_mod
 from granflow.decks import templater
 from granflow.postproc.dump import iter_frames
@@ -72,8 +73,8 @@ def _run(experiment: str, engine: str, overrides: Mapping[str, Any], workdir: Pa
 
 
 def _frames(run_dir: Path) -> tuple[dict[str, Any], list]:
-    rec = templater.load_run(run_dir)
-    dump = Path(run_dir) / rec["run"]["dump_file"]
+    rec = RunDir(run_dir).params()
+    dump = RunDir(run_dir).dump(rec)
     frames = list(iter_frames(dump, sort_by_id=True))
     if len(frames) < 2:
         raise ValueError(f"{dump}: {len(frames)} frame(s); the measurement needs a time series")

@@ -1,9 +1,9 @@
-"""Does the default time step dt = t_c/50 change the results? (issue 7)
+"""Does the default time step dt = t_c/50 change the results?
 
 One small periodic SSH cell (the ``make ssh`` set-up: ssh-periodic, k_n = 4000 N/m,
 e_n = 0.40, N = 1200, t_end = 2.5 s, steady_tol 0.15) is run at dt = t_c/50, t_c/100,
 t_c/200 and the thesis's t_c/730 from the same start (and at t_c/50 with
-``pair_fast = false``, the general LAMMPS style), analysed with :func:`granflow.postproc.ssh.analyze_run`, and its numbers (Q, h,
+``pair_fast = false``, the general LAMMPS style), analysed with :func:`granflow.postproc.ssh_periodic.analyze_run`, and its numbers (Q, h,
 free surface, interior ν, contacts per grain) and profiles V_x(y), ν(y) (flowing layer
 and heap apart) are compared with their uncertainties. Writes
 ``validation/dt_comparison.md`` and ``.json``.
@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from granflow import runner
-from granflow.decks import templater
-from granflow.io import atomic_write_text
+from granflow.core.io import atomic_write_text
+from granflow.core.rundir import RunDir
 from granflow.postproc import fits, profiles, ssh
 from granflow.postproc.dump import iter_frames
 
@@ -41,7 +41,7 @@ HERE = Path(__file__).parent
 #: The ``make ssh`` cell, with frames every 0.02 s for the block errors.
 BASE = {"kn": 4000.0, "e_n": 0.4, "N": 1200, "t_end": 2.5, "dump_dt": 0.02}
 STEADY_TOL = 0.15
-#: The runs: name -> overrides. The first two are the comparison the issue asks for; the
+#: The runs: name -> overrides. The first two are the main comparison (t_c/50 against t_c/200); the
 #: others show the trend with dt and that the LAMMPS pair style (gran/hooke, the default
 #: here, against granular) moves the results less than dt does.
 RUNS: dict[str, dict[str, Any]] = {
@@ -68,10 +68,10 @@ def block_se(values: np.ndarray) -> float:
 
 def block_profiles(run_dir: Path, t0: float, t1: float, blocks: int = BLOCKS) -> dict[str, Any]:
     """Per-block V_x(y), ν(y), h, free surface and interior ν over the window [t0, t1]."""
-    rec = templater.load_run(run_dir)
+    rec = RunDir(run_dir).params()
     v, dv = rec["values"], rec["derived"]
     d, L, W, dt = v["d"], v["L"], v["W"], dv["dt"]
-    frames = [f for f in iter_frames(run_dir / rec["run"]["dump_file"]) if t0 <= f.timestep * dt <= t1]
+    frames = [f for f in iter_frames(RunDir(run_dir).dump(rec)) if t0 <= f.timestep * dt <= t1]
     top = max(f["y"].max() for f in frames) + d
     edges = np.arange(-0.5 * d, top + ssh.COARSE_BIN_D * d, ssh.COARSE_BIN_D * d)
     fine = np.arange(-0.5 * d, top + ssh.FINE_BIN_D * d, ssh.FINE_BIN_D * d)
@@ -187,7 +187,7 @@ def write_report(res: dict[str, Any], path_md: Path) -> None:
     first = next(iter(runs.values()))
     names = list(runs)
     lines = [
-        "# Does dt = t_c/50 change the results? (periodic SSH cell, issue 7)",
+        "# Does dt = t_c/50 change the results? (periodic SSH cell)",
         "",
         f"Regenerate: `python -m granflow.validation.compare_dt` (runs reused from `--work`). "
         f"Cell: `ssh-periodic` {', '.join(f'{k} = {v}' for k, v in BASE.items())}, steady_tol "
@@ -285,7 +285,7 @@ NOTES = """## What the tables say (measured 2026-12-13)
   t_c/730 (the V_x(y) heap rows: χ²/slab 40–210). This is the regularized-Coulomb dashpot
   at γ_t = 5000 kg/s, far beyond the explicit limit at all these steps (γ_t dt/m_t ≫ 1): it
   has no true static friction, and how fast the heap creeps follows dt
-  (shared/engine-notes.md). Creep and the heap's packing are not converged at any step
+  (docs/engine-notes.md). Creep and the heap's packing are not converged at any step
   here; compare them only at equal dt (the thesis's t_c/730 for thesis numbers).
 - **The yardstick for 'within error':** the block errors are from ONE run. Two runs that
   differ only in the LAMMPS pair style (gran/hooke vs granular at t_c/50, which separate

@@ -2,7 +2,7 @@
 
 Runs ``avalanche`` (a mass of N grains released at rest on a rough 45° slope of height
 ``--drop-height`` ending on a rough plane) for several N on one engine, analyses each run
-(:mod:`granflow.postproc.runout`) and writes ``validation/avalanche.md`` (and ``.json``,
+(:mod:`granflow.postproc.avalanche`) and writes ``validation/avalanche.md`` (and ``.json``,
 and the figure ``avalanche_alpha_beta_vs_N.png``) with α, β, ⟨v⟩_max and L_max vs N beside
 what the thesis states (trends, and ⟨v⟩_max = 8 → 10.4 m/s for N = 45 000 → 1 600 000).
 
@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from granflow import runner
-from granflow.io import atomic_write_bytes, atomic_write_text
-from granflow.postproc import runout
+from granflow.core.io import atomic_write_bytes, atomic_write_text
+from granflow.postproc import avalanche
 
 HERE = Path(__file__).parent
 N_VALUES = (200, 800, 3200)
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         name = f"N{n}-H{args.drop_height}-phi{args.phi:g}"
         dirs.append(runner.ensure_run("avalanche", ov, args.engine, work / name, np=args.np))
     rep_dir = work / "report"
-    rep = runout.write_report(dirs, rep_dir)
+    rep = avalanche.write_report(dirs, rep_dir)
     records = [json.loads((d / "analysis" / "analysis.json").read_text()) for d in dirs]
     records.sort(key=lambda r: r["N"])
     r0 = records[0]

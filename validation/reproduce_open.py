@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from granflow import runner
-from granflow.io import atomic_write_bytes, atomic_write_text
+from granflow.core.io import atomic_write_bytes, atomic_write_text
 from granflow.postproc import channel, ssh, ssh_open
 
 HERE = Path(__file__).parent

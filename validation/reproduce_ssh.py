@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from granflow import runner
-from granflow.decks import templater
-from granflow.io import atomic_write_text
+from granflow.core.io import atomic_write_text
+from granflow.core.rundir import RunDir
 from granflow.postproc import report, ssh
 
 HERE = Path(__file__).parent
@@ -37,7 +37,8 @@ REFERENCES: list[tuple[str, dict[str, Any], dict[str, Any], str]] = [
      "L = 5d instead of 25d and N = 8000 instead of 60 000 (pile ≈ 70 d deep instead of 122 d); "
      "k_n softened to 4000 N/m at the same e_n = 0.40 (γ_n rescaled; dt = t_c/50 then 3.2x longer)"),
 ]
-#: SSH-equation sweep (k_n softened to 4000 N/m at e_n = 0.40, as the tests; the engine notes found h unchanged).
+#: SSH-equation sweep (k_n softened to 4000 N/m at e_n = 0.40, as the tests; measured to leave h
+#: unchanged, docs/engine-notes.md).
 SWEEP_W = (4, 6, 8)
 SWEEP_PHI = (35.0, 40.0, 45.0)
 SWEEP_BASE = {"kn": 4000.0, "e_n": 0.4, "L": "10d", "t_end": 2.5, "dump_dt": 0.02}
@@ -55,7 +56,7 @@ def _analysis(run_dir: Path) -> dict[str, Any]:
         a = ssh.analyze_run(run_dir, steady_tol=STEADY_TOL)
     except ssh.AnalysisError as exc:
         print(f"  {run_dir.name}: {exc}; using the last half of the run", flush=True)
-        rec = templater.load_run(run_dir)
+        rec = RunDir(run_dir).params()
         t_end = rec["values"]["t_end"]
         a = ssh.analyze_run(run_dir, window=(t_end / 2, t_end))
     ssh.write_analysis(a, run_dir)

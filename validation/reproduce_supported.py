@@ -2,7 +2,7 @@
 
 Runs the periodic 2D cell (``supported-periodic``) at V0 = 10 m/s, h0 = 30d for
 μ_micro ∈ {0, 0.1, 0.3, 0.5, 1.0} on one engine, analyses each run
-(:mod:`granflow.postproc.supported`) and writes ``validation/supported.md`` (and
+(:mod:`granflow.postproc.supported_periodic`) and writes ``validation/supported.md`` (and
 ``.json``) with μ_eff beside the thesis's values: 0.35–0.45 for μ_micro in (0, 1], 0.27
 at μ_micro = 0.
 
@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from granflow import runner
-from granflow.io import atomic_write_text
-from granflow.postproc import supported
+from granflow.core.io import atomic_write_text
+from granflow.postproc import supported_periodic as supported
 
 HERE = Path(__file__).parent
 MU_MICRO = (0.0, 0.1, 0.3, 0.5, 1.0)

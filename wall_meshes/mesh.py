@@ -1,7 +1,7 @@
 """A triangle mesh and its ASCII STL file (read and written through meshio).
 
 ``Mesh`` holds node coordinates and triangles (node indices); ``write_stl`` writes it as
-ASCII STL atomically (through :mod:`granflow.io`), ``read_stl`` reads an STL back and
+ASCII STL atomically (through :mod:`granflow.core.io`), ``read_stl`` reads an STL back and
 raises :class:`MeshError` when the file does not parse.
 """
 
@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow.io import atomic_write_bytes
+from granflow.core.errors import GranflowError
+from granflow.core.io import atomic_write_bytes
 
 __all__ = ["MeshError", "Mesh", "write_stl", "read_stl"]
 
 
-class MeshError(ValueError):
+class MeshError(GranflowError, ValueError):
     """A mesh (or a mesh argument) broke a rule; the message names the mesh and the rule."""
 
 
@@ -70,7 +71,7 @@ def write_stl(mesh: Mesh, path: str | Path) -> Path:
     """Write ``mesh`` as an ASCII STL file, atomically (whole or not at all).
 
     meshio writes to a path, so the text is rendered in a private temporary folder, then
-    handed to :func:`granflow.io.atomic_write_bytes` (temp file beside ``path``, fsync,
+    handed to :func:`granflow.core.io.atomic_write_bytes` (temp file beside ``path``, fsync,
     rename). Coordinates keep Python's shortest round-trip repr of each float64, so
     nodes shared by neighbouring facets stay identical in the file (LIGGGHTS merges nodes
     closer than its ``precision``, 1e-8 by default).

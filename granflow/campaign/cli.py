@@ -11,17 +11,19 @@ import json
 import sys
 from typing import Callable
 
-from .slurm import SlurmError
+from granflow.core.errors import UsageError
+
 from .sweep import CampaignError
 
 
 def _guard(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
-    """Campaign and Slurm errors end as one `granflow: error:` line (exit 2)."""
+    """A campaign wait that times out ends as one `granflow: error:` line (exit 2), as every
+    GranflowError does in granflow.cli.main."""
     @functools.wraps(func)
     def wrapper(args: argparse.Namespace) -> int:
         try:
             return func(args)
-        except (CampaignError, SlurmError, TimeoutError) as exc:
+        except TimeoutError as exc:
             print(f"granflow: error: {exc}", file=sys.stderr)
             return 2
     return wrapper
@@ -38,9 +40,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(name)
         return 0
     if (args.sweep is None) == (args.example is None):
-        raise CampaignError("give a sweep file or --example NAME (granflow sweep --list)")
+        raise UsageError("give a sweep file or --example NAME (granflow sweep --list)")
     if args.output is None:
-        raise CampaignError("-o/--output CAMPAIGN_DIR is required")
+        raise UsageError("-o/--output CAMPAIGN_DIR is required")
     if args.example is not None:
         try:
             args.sweep = str(examples.path(args.example))
@@ -57,14 +59,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+#: launch options that only a Slurm submission takes
+_SLURM_ONLY = ("partition", "time", "ntasks", "account", "qos", "mem", "constraint", "gres",
+               "sbatch_arg", "wait")
+
+
 @_guard
 def cmd_launch(args: argparse.Namespace) -> int:
     if args.slurm:
         return _launch_slurm(args)
     from .launch_local import launch_local
 
+    given = [n for n in _SLURM_ONLY if getattr(args, n) not in (None, False, [])]
+    if given:
+        raise UsageError(f"--{given[0].replace('_', '-')} applies to --slurm, not --local")
     res = launch_local(args.campaign, jobs=args.jobs, np=args.np, retry_failed=args.retry_failed,
-                       progress=False if args.quiet else None)
+                       progress=False if args.quiet else None, lmp=args.lmp,
+                       liggghts=args.liggghts, mpirun=args.mpirun)
     failed_skipped = [n for n, why in res.skipped.items() if why.startswith("failed")]
     print(f"campaign {args.campaign}: ran {len(res.started)} ({len(res.completed)} completed, "
           f"{len(res.failed)} failed, {len(res.interrupted)} interrupted); "
@@ -80,10 +91,15 @@ def cmd_launch(args: argparse.Namespace) -> int:
 
 def _launch_slurm(args: argparse.Namespace) -> int:
     from . import status as status_mod
-    from .slurm import submit
+    from .launch_slurm import submit
 
     sub = submit(args.campaign, ntasks=args.ntasks or args.np, partition=args.partition,
-                 time=args.time, retry_failed=args.retry_failed, throttle=args.jobs)
+                 time=args.time, retry_failed=args.retry_failed, throttle=args.jobs,
+                 account=args.account, qos=args.qos, mem=args.mem, constraint=args.constraint,
+                 gres=args.gres, sbatch_args=args.sbatch_arg or (), lmp=args.lmp,
+                 liggghts=args.liggghts, mpirun=args.mpirun)
+    for w in sub.warnings:
+        print(f"granflow: warning: {w}", file=sys.stderr)
     if sub.job_id is None:
         print(f"campaign {args.campaign}: nothing to submit "
               f"({', '.join(sorted(set(sub.skipped.values()))) or 'no points'})")
@@ -91,7 +107,7 @@ def _launch_slurm(args: argparse.Namespace) -> int:
         print(f"campaign {args.campaign}: submitted job array {sub.job_id} "
               f"({len(sub.points)} tasks, script {sub.script})")
         for i, name in enumerate(sub.points):
-            print(f"  {sub.job_id}_{i}  runs/{name}")
+            print(f"  {sub.job_id}_{i}  runs/{name}  (log slurm/{name}.{sub.job_id}_{i}.out)")
     if args.wait:
         names = sub.points or None
         try:
@@ -166,6 +182,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--time", help="Slurm time limit per task (e.g. 1:00:00)")
     s.add_argument("--ntasks", type=int, default=None,
                    help="Slurm tasks (MPI ranks) per run (default: --np, else the sweep's np)")
+    s.add_argument("--account", help="Slurm account (sbatch --account)")
+    s.add_argument("--qos", help="Slurm quality of service (sbatch --qos)")
+    s.add_argument("--mem", help="Slurm memory per node, e.g. 4G (sbatch --mem)")
+    s.add_argument("--constraint", help="Slurm node features (sbatch --constraint)")
+    s.add_argument("--gres", help="Slurm generic resources, e.g. gpu:1 (sbatch --gres)")
+    s.add_argument("--sbatch-arg", action="append", metavar="'--OPT=VALUE'",
+                   help="any other sbatch option, one per use (repeatable): one #SBATCH line "
+                   "each, e.g. --sbatch-arg=--exclusive --sbatch-arg='--comment=a b'")
+    s.add_argument("--lmp", metavar="PATH", help="the LAMMPS executable of every run "
+                   "(default: $GRANFLOW_LMP, CAMPAIGN/granflow.toml, the user config, the wheel's)")
+    s.add_argument("--liggghts", metavar="PATH", help="the LIGGGHTS executable of every run")
+    s.add_argument("--mpirun", metavar="'CMD'", help="the MPI launcher of every run, e.g. "
+                   "'srun --mpi=pmix' (default: $GRANFLOW_MPIRUN, the config files, srun "
+                   "inside a Slurm job, else mpiexec)")
     s.add_argument("--wait", action="store_true",
                    help="Slurm: wait until the submitted tasks have finished")
     s.add_argument("--poll", type=float, default=2.0, help="seconds between checks with --wait")

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from granflow import runner
-from granflow.io import atomic_write_bytes, atomic_write_text
+from granflow.core.io import atomic_write_bytes, atomic_write_text
+from granflow.core.rundir import RunDir
 
 from . import sweep as sweep_mod
 
@@ -98,7 +98,7 @@ def collect(campaign_dir: str | Path, *, jobs: int | None = None) -> CollectResu
     finished, unfinished = [], []
     for point in campaign["points"]:
         try:
-            rec = runner.read_run(campaign_dir / point["run_dir"])
+            rec = RunDir(campaign_dir / point["run_dir"]).record()
         except (OSError, ValueError):
             rec = None
         if rec and rec.get("state") == "completed":

@@ -1,7 +1,11 @@
 """Run a campaign's pending points on this machine, a bounded number at a time.
 
-Each job is a ``granflow run DIR --np N -q [--resume]`` subprocess (its output goes to
-``CAMPAIGN/logs/<name>.out``); a tqdm bar counts the campaign's finished runs. What runs
+Each job is a ``granflow run DIR --np N [--resume]`` subprocess (its output, plain
+progress lines included, goes to ``CAMPAIGN/logs/<name>.out``); a tqdm bar counts the
+campaign's finished runs on a terminal; where stdout is not one, a plain line does, at
+every tenth of the campaign and at least every 60 s. ``--lmp``/``--liggghts``/``--mpirun``
+are checked before anything starts and passed to every run (the ``GRANFLOW_*`` variables
+and the campaign's ``granflow.toml`` each run finds itself). What runs
 is chosen by :func:`granflow.campaign.status.select`: pending, interrupted and cancelled
 points (resumed when they have restart files, else rerun after removing what the previous
 attempt wrote), failed ones only with ``retry_failed``; never a completed one.
@@ -29,7 +33,11 @@ from typing import Any, TextIO
 
 from tqdm import tqdm
 
-from granflow import rundir_lock, runner
+from granflow import config as config_mod
+from granflow.core import lock as rundir_lock
+from granflow.core.rundir import RunDir
+from granflow.engines import configured
+from granflow.runner import PlainProgress, plain_progress_wanted
 
 from . import slurm as slurm_mod
 from . import status as status_mod
@@ -86,15 +94,31 @@ def default_jobs(np: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(1, np))
 
 
+def run_options(campaign_dir: Path, engine: str, *, lmp: str | None = None,
+                liggghts: str | None = None, mpirun: str | None = None) -> list[str]:
+    """The ``granflow run`` options that carry a launch's ``--lmp``/``--liggghts``/
+    ``--mpirun``, checked (a ConfigError before anything starts)."""
+    eng = configured(engine, lmp=lmp, liggghts=liggghts, mpirun=mpirun, campaign_dir=campaign_dir)
+    out: list[str] = []
+    if lmp is not None or liggghts is not None:
+        out += [config_mod.EXECUTABLE_KEYS[engine][1], str(eng.executable())]
+    if mpirun is not None:
+        out += ["--mpirun", mpirun]
+    return out
+
+
 def launch_local(campaign_dir: str | Path, *, jobs: int | None = None, np: int | None = None,
                  retry_failed: bool = False, progress: bool | None = None,
-                 echo: bool = True) -> LocalResult:
+                 echo: bool = True, lmp: str | None = None, liggghts: str | None = None,
+                 mpirun: str | None = None) -> LocalResult:
     campaign_dir = Path(campaign_dir).resolve()
     campaign = sweep_mod.load_campaign(campaign_dir)
     np = np or int(campaign.get("np", 1))
     jobs = jobs or default_jobs(np)
     if jobs < 1 or np < 1:
         raise CampaignError(f"-j {jobs} / --np {np}: both must be >= 1")
+    extra = run_options(campaign_dir, campaign["engine"], lmp=lmp, liggghts=liggghts,
+                        mpirun=mpirun)
     result = LocalResult()
     with sweep_mod.locked(campaign_dir, status_mod.LAUNCH_LOCK, blocking=False) as free:
         if not free:
@@ -116,14 +140,14 @@ def launch_local(campaign_dir: str | Path, *, jobs: int | None = None, np: int |
                                                "host": os.uname().nodename, "np": np}
 
             sweep_mod.update_campaign(campaign_dir, record)
-        _run_all(campaign_dir, campaign, todo, jobs, np, done0, result, progress, echo)
+        _run_all(campaign_dir, campaign, todo, jobs, np, done0, result, progress, echo, extra)
     result.done = sum(st.state == "done" for st in status_mod.statuses(campaign_dir, slurm=False))
     return result
 
 
 def _run_all(campaign_dir: Path, campaign: dict[str, Any], todo: list[status_mod.RunStatus],
              jobs: int, np: int, done0: int, result: LocalResult, progress: bool | None,
-             echo: bool) -> None:
+             echo: bool, extra: list[str] | None = None) -> None:
     log_dir = campaign_dir / LOG_DIR
     log_dir.mkdir(exist_ok=True)
     granflow = slurm_mod.granflow_command()
@@ -145,6 +169,10 @@ def _run_all(campaign_dir: Path, campaign: dict[str, Any], todo: list[status_mod
     bar = tqdm(total=len(campaign["points"]), initial=done0, unit="run",
                desc=f"campaign {campaign_dir.name}", dynamic_ncols=True,
                disable=None if progress is None else not progress)
+    plain = (PlainProgress(len(campaign["points"]), label=f"campaign {campaign_dir.name}",
+                           unit="run", initial=done0,
+                           detail=lambda _n: f", {len(running)} running, {len(queue)} queued")
+             if plain_progress_wanted(progress) and echo and todo else None)
 
     def say(text: str) -> None:
         if echo:
@@ -171,7 +199,8 @@ def _run_all(campaign_dir: Path, campaign: dict[str, Any], todo: list[status_mod
                     continue
                 if st.action == "run":
                     status_mod.clean_outputs(campaign_dir, campaign, st.name)
-                cmd = [*granflow, "run", str(campaign_dir / st.run_dir), "--np", str(np), "-q"]
+                cmd = [*granflow, "run", str(campaign_dir / st.run_dir), "--np", str(np),
+                       *(extra or [])]
                 if st.action == "resume":
                     cmd.append("--resume")
                 log = (log_dir / f"{st.name}.out").open("w")
@@ -186,6 +215,8 @@ def _run_all(campaign_dir: Path, campaign: dict[str, Any], todo: list[status_mod
             if stop and queue:
                 queue.clear()
             time.sleep(0.05)
+            if plain is not None:
+                plain.tick()
             for job in list(running):
                 if job.proc.poll() is None:
                     if stopped_at and time.monotonic() - stopped_at[0] > STOP_GRACE:
@@ -199,6 +230,8 @@ def _run_all(campaign_dir: Path, campaign: dict[str, Any], todo: list[status_mod
                 if state == "completed":
                     result.completed.append(job.name)
                     bar.update(1)
+                    if plain is not None:
+                        plain.update(done0 + len(result.completed))
                     say(f"done         {job.name} ({secs:.1f} s)")
                 elif state == "interrupted" or (stop and state != "failed"):
                     result.interrupted.append(job.name)
@@ -233,6 +266,6 @@ def _terminate(proc: subprocess.Popen) -> None:
 
 def _read(run_dir: Path) -> dict[str, Any] | None:
     try:
-        return runner.read_run(run_dir)
+        return RunDir(run_dir).record()
     except (OSError, ValueError):
         return None

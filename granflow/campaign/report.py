@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from granflow.io import atomic_write_bytes, atomic_write_text
+from granflow.core.io import atomic_write_bytes, atomic_write_text
 
 from . import collect as collect_mod
 from . import sweep as sweep_mod

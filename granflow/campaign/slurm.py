@@ -2,32 +2,42 @@
 
 One submission = one job array: task ``i`` runs the ``i``-th line of a list file
 (``slurm/array-K.list``: a run directory relative to the campaign, then ``--resume`` when
-the run continues from its restart files) as ``granflow run DIR --np $SLURM_NTASKS -q``.
-The job id and the task -> point map are recorded in campaign.json (atomically).
+the run continues from its restart files) as ``granflow run DIR --np $SLURM_NTASKS``
+(no ``-q``: its plain progress lines go to the task's log). The job id and the task ->
+point map are recorded in campaign.json (atomically).
+
+The script carries the site's sbatch options (``--account``, ``--qos``, ``--mem``,
+``--constraint``, ``--gres``, any ``--sbatch-arg``: one ``#SBATCH`` line each, quoted with
+shlex where needed, which sbatch reads back; checked by :func:`sbatch_directive`), the
+config's ``[slurm] preamble`` lines (``module load ...``) before the granflow command, and
+the launch's ``--lmp``/``--liggghts``/``--mpirun`` and ``GRANFLOW_*`` variables. Each
+task's log is ``slurm/JOB_TASK.out``, with a link ``slurm/<run name>.JOB_TASK.out``.
 
 Facts this relies on (Slurm 22.05, measured on a single-node cluster, see
 cluster/README.md): a job array has no overall state, each task has its own;
 ``squeue -h -t all -j ID --array -o "%i %T %r"`` lists every task, pending ones included,
 finished ones for MinJobAge seconds (300 by default), and prints nothing (or fails with
 "Invalid job id") once the job is forgotten; ``scontrol -o show job ID_TASK`` gives the
-exit code; ``sacct`` needs accounting, which a small cluster may not have, so it is not used.
+exit code. ``sacct`` needs accounting (slurmdbd), which a small cluster may not have: it is
+used only where it works (:func:`accounting_available` runs it once per process), for the
+tasks squeue has forgotten and no earlier status cached; without it, those stay unknown.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping, Sequence
 
-from granflow.io import atomic_write_text
+from granflow.core.errors import GranflowError
+from granflow.core.io import atomic_write_text
 
-from . import sweep as sweep_mod
-from .sweep import CampaignError
 
 SLURM_DIR = "slurm"
 #: Task states in which the task still holds (or waits for) resources.
@@ -43,7 +53,7 @@ FAILED = frozenset({"FAILED", "TIMEOUT", "CANCELLED", "OUT_OF_MEMORY", "NODE_FAI
                     "BOOT_FAIL", "DEADLINE", "PREEMPTED"})
 
 
-class SlurmError(RuntimeError):
+class SlurmError(GranflowError, RuntimeError):
     """A Slurm command failed or Slurm is not reachable; the message quotes it."""
 
 
@@ -144,8 +154,59 @@ def scancel(ident: str, *, signal: str | None = None) -> None:
     _run(cmd)
 
 
+_ACCOUNTING: dict[str, bool] = {}
+
+
+def accounting_available() -> bool:
+    """Whether ``sacct`` works here (Slurm accounting is configured): asked once per
+    process and Slurm configuration."""
+    key = os.environ.get("SLURM_CONF", "")
+    if key not in _ACCOUNTING:
+        try:
+            proc = _run(["sacct", "-n", "-X", "-P", "-o", "JobID", "-S", "now"], check=False,
+                        timeout=20)
+            _ACCOUNTING[key] = proc.returncode == 0
+        except SlurmError:
+            _ACCOUNTING[key] = False
+    return _ACCOUNTING[key]
+
+
+def _expand_tasks(spec: str) -> list[int]:
+    """``3``, ``[0-2,5]``, ``[0-9%2]`` (sacct's pending array tasks) as task numbers."""
+    spec = spec.strip("[]").split("%")[0]
+    out: list[int] = []
+    for part in spec.split(","):
+        lo, _, hi = part.partition("-")
+        if lo.isdigit() and (not hi or hi.isdigit()):
+            out += list(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def sacct_tasks(job_id: str) -> dict[int, TaskState]:
+    """Every task of job array ``job_id`` that accounting knows: {task: state}. sacct's
+    states may carry words after the state (``CANCELLED by 0``): only the state is kept."""
+    proc = _run(["sacct", "-n", "-X", "-P", "-j", job_id, "-o", "JobID,State,ExitCode,Reason"],
+                check=False)
+    if proc.returncode != 0:
+        return {}
+    out: dict[int, TaskState] = {}
+    for line in proc.stdout.splitlines():
+        parts = line.split("|")
+        if len(parts) < 3:
+            continue
+        head, sep, tail = parts[0].partition("_")
+        if head != job_id or not sep:
+            continue
+        state = (parts[1].split() or [""])[0]
+        reason = parts[3] if len(parts) > 3 else ""
+        for task in _expand_tasks(tail):
+            out[task] = TaskState(job_id, task, state, reason, parts[2])
+    return out
+
+
 def job_states(job: dict[str, Any]) -> dict[int, TaskState]:
-    """States of one recorded job's tasks: live from Slurm, else the cached final ones."""
+    """States of one recorded job's tasks: live from Slurm (squeue; scontrol for a failed
+    task's exit code), else the cached final ones, else accounting's (sacct, where it works)."""
     cached = {int(k): TaskState(job["job_id"], int(k), c["state"], c.get("reason", ""),
                                 c.get("exit_code", ""), c.get("stdout", ""))
               for k, c in (job.get("final") or {}).items()}
@@ -153,6 +214,11 @@ def job_states(job: dict[str, Any]) -> dict[int, TaskState]:
     for task, st in squeue_tasks(job["job_id"]).items():
         if st.state in ACTIVE or task not in cached:  # a requeued task is live again
             out[task] = task_details(st) if st.state in FAILED else st
+    unknown = [t for t in range(len(job.get("tasks") or [])) if t not in out]
+    if unknown and accounting_available():  # squeue forgot them before any status looked
+        for task, st in sacct_tasks(job["job_id"]).items():
+            if task in unknown:
+                out[task] = st
     return out
 
 
@@ -166,34 +232,116 @@ def granflow_command() -> list[str]:
     return [found] if found else [sys.executable, "-m", "granflow.cli"]
 
 
+#: sbatch options granflow writes itself, and what to use instead of --sbatch-arg
+_MANAGED = {
+    "--array": "granflow sets it (the throttle is -j)", "-a": "granflow sets it (-j: throttle)",
+    "--output": "granflow sets it (slurm/JOB_TASK.out)", "-o": "granflow sets it",
+    "--open-mode": "granflow sets it", "--job-name": "granflow sets it", "-J": "granflow sets it",
+    "--wrap": "granflow writes the script", "--parsable": "granflow sets it",
+    "--ntasks": "use --ntasks", "-n": "use --ntasks",
+    "--partition": "use --partition", "-p": "use --partition",
+    "--time": "use --time", "-t": "use --time",
+    "--account": "use --account", "-A": "use --account", "--qos": "use --qos", "-q": "use --qos",
+    "--mem": "use --mem", "--constraint": "use --constraint", "-C": "use --constraint",
+    "--gres": "use --gres",
+}
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+_MEM = re.compile(r"\d+[KMGT]?", re.I)
+
+
+def check_text(value: str, where: str) -> str:
+    """A value for an ``#SBATCH`` line: one line, no backslash (sbatch drops backslashes
+    there), not empty."""
+    if not isinstance(value, str) or not value.strip():
+        raise SlurmError(f"{where}: must be a non-empty string")
+    if _CONTROL.search(value):
+        raise SlurmError(f"{where}: has a newline or control character (one #SBATCH line each)")
+    if "\\" in value:
+        raise SlurmError(f"{where}: has a backslash, which sbatch drops from #SBATCH lines")
+    return value
+
+
+def sbatch_directive(arg: str, where: str, *, managed: bool = True) -> str:
+    """One sbatch argument (``--foo=bar``, ``--exclusive``) as the text after ``#SBATCH``,
+    shlex-quoted where needed (sbatch reads the quotes back). Options granflow writes
+    itself are refused with what to use instead."""
+    check_text(arg, where)
+    if not arg.startswith("-") or arg in ("-", "--"):
+        raise SlurmError(f"{where}: must be one sbatch option, e.g. --comment=text or --exclusive")
+    name = arg.split("=", 1)[0] if arg.startswith("--") else arg[:2]
+    if managed and name in _MANAGED:
+        raise SlurmError(f"{where}: {name} is not accepted here: {_MANAGED[name]}")
+    return shlex.quote(arg)
+
+
+def site_directives(*, account: str | None = None, qos: str | None = None,
+                    mem: str | None = None, constraint: str | None = None,
+                    gres: str | None = None, sbatch_args: Sequence[str] = (),
+                    where: Mapping[str, str] | None = None) -> list[str]:
+    """The ``#SBATCH`` texts of a site's options, checked (``where``: how an error names
+    each option, default ``--NAME``)."""
+    where = dict(where or {})
+    out = []
+    for name, value in (("account", account), ("qos", qos), ("mem", mem),
+                        ("constraint", constraint), ("gres", gres)):
+        if value is None:
+            continue
+        w = where.get(name, f"--{name} {value!r}")
+        check_text(value, w)
+        if name == "mem" and not _MEM.fullmatch(value.strip()):
+            raise SlurmError(f"{w}: must be a size in MB, or with a unit: 500M, 4G, 1T")
+        out.append(sbatch_directive(f"--{name}={value.strip()}", w, managed=False))
+    for i, arg in enumerate(sbatch_args):
+        out.append(sbatch_directive(arg, where.get(f"sbatch_args.{i}", f"--sbatch-arg {arg!r}")))
+    return out
+
+
+def check_preamble(lines: Sequence[str], where: str) -> list[str]:
+    for line in lines:
+        if not isinstance(line, str) or _CONTROL.search(line):
+            raise SlurmError(f"{where}: {line!r}: each preamble line must be one line of text")
+    return list(lines)
+
+
 def write_array(campaign_dir: Path, index: int, lines: list[str], *, ntasks: int,
                 partition: str | None, time: str | None, throttle: int | None,
-                job_name: str) -> tuple[Path, Path]:
-    """Write ``slurm/array-K.sh`` and its list ``slurm/array-K.list``; both paths."""
+                job_name: str, directives: Sequence[str] = (), preamble: Sequence[str] = (),
+                preamble_from: str = "", run_args: Sequence[str] = (),
+                exports: Mapping[str, str] | None = None) -> tuple[Path, Path]:
+    """Write ``slurm/array-K.sh`` and its list ``slurm/array-K.list``; both paths.
+    ``directives``: more ``#SBATCH`` texts (:func:`site_directives`); ``preamble``: shell
+    lines run before granflow; ``run_args``: options of each ``granflow run``; ``exports``:
+    variables the script sets (GRANFLOW_LMP, ... as the launch saw them)."""
     sdir = campaign_dir / SLURM_DIR
     sdir.mkdir(exist_ok=True)
     listing = sdir / f"array-{index}.list"
     script = sdir / f"array-{index}.sh"
     atomic_write_text(listing, "".join(f"{line}\n" for line in lines))
     array = f"0-{len(lines) - 1}" + (f"%{throttle}" if throttle else "")
-    directives = [
-        f"--job-name={job_name}",
+    own = [
+        shlex.quote(f"--job-name={job_name}"),
         f"--array={array}",
         f"--ntasks={ntasks}",
-        f"--output={sdir}/%A_%a.out",
+        shlex.quote(f"--output={sdir}/%A_%a.out"),
         "--open-mode=append",
     ]
     if partition:
-        directives.append(f"--partition={partition}")
+        own.append(shlex.quote(f"--partition={partition}"))
     if time:
-        directives.append(f"--time={time}")
+        own.append(shlex.quote(f"--time={time}"))
     granflow = shlex.join(granflow_command())
+    run_opts = (" " + shlex.join(run_args)) if run_args else ""
+    setup = [f"export {k}={shlex.quote(v)}" for k, v in (exports or {}).items()]
+    if preamble:
+        setup += [f"# preamble ({preamble_from or 'config'} [slurm] preamble)", *preamble,
+                  "# end of preamble"]
     text = "\n".join([
         "#!/bin/bash",
-        *(f"#SBATCH {d}" for d in directives),
+        *(f"#SBATCH {d}" for d in [*own, *directives]),
         f"# granflow campaign {campaign_dir}: job array {index}, one task per line of",
         f"# {listing.name} (a run directory, then --resume when it continues a killed run).",
         f"cd {shlex.quote(str(campaign_dir))} || exit 1",
+        *setup,
         f'line=$(sed -n "$((SLURM_ARRAY_TASK_ID + 1))p" {shlex.quote(str(listing))})',
         'read -r run_dir flags <<<"$line"',
         'if [ -z "$run_dir" ]; then',
@@ -202,7 +350,7 @@ def write_array(campaign_dir: Path, index: int, lines: list[str], *, ntasks: int
         'echo "granflow task ${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}: $run_dir $flags'
         ' on $(hostname), $SLURM_NTASKS ranks, $(date -u +%FT%TZ)"',
         "# shellcheck disable=SC2086",
-        f'exec {granflow} run "$run_dir" --np "${{SLURM_NTASKS:-1}}" -q $flags',
+        f'exec {granflow} run "$run_dir" --np "${{SLURM_NTASKS:-1}}"{run_opts} $flags',
         "",
     ])
     atomic_write_text(script, text)
@@ -210,56 +358,17 @@ def write_array(campaign_dir: Path, index: int, lines: list[str], *, ntasks: int
     return script, listing
 
 
-@dataclass
-class Submission:
-    job_id: str | None
-    points: list[str]
-    script: Path | None
-    skipped: dict[str, str]  # name -> why it was not submitted
-
-
-def submit(campaign_dir: str | Path, *, ntasks: int | None = None, partition: str | None = None,
-           time: str | None = None, retry_failed: bool = False,
-           throttle: int | None = None) -> Submission:
-    """Submit the campaign's pending points as one job array; record it in campaign.json."""
-    from . import status as status_mod
-
-    campaign_dir = Path(campaign_dir).resolve()
-    with sweep_mod.locked(campaign_dir, status_mod.LAUNCH_LOCK, blocking=False) as free:
-        if not free:
-            raise CampaignError(f"{campaign_dir}: a local launch is running on this campaign")
-        campaign = sweep_mod.load_campaign(campaign_dir)
-        # strict: with Slurm unreachable, a queued task could be submitted twice
-        statuses = status_mod.statuses(campaign_dir, campaign, slurm=True, strict=True)
-        todo, skipped = status_mod.select(statuses, retry_failed=retry_failed)
-        if not todo:
-            return Submission(None, [], None, skipped)
-        ntasks = ntasks or int(campaign.get("np", 1))
-        lines = []
-        for st in todo:
-            if st.action == "run":
-                status_mod.clean_outputs(campaign_dir, campaign, st.name)
-            lines.append(st.run_dir + (" --resume" if st.action == "resume" else ""))
-        index = len(campaign.get("jobs", [])) + 1
-        job_name = "gf-" + sweep_mod.format_value(campaign_dir.name)[:40]
-        script, listing = write_array(campaign_dir, index, lines, ntasks=ntasks,
-                                      partition=partition, time=time, throttle=throttle,
-                                      job_name=job_name)
-        job_id = sbatch(script, cwd=campaign_dir)
-        names = [st.name for st in todo]
-
-        def record(data: dict[str, Any]) -> None:
-            data.setdefault("jobs", []).append({
-                "job_id": job_id, "index": index, "submitted": sweep_mod.now(),
-                "script": str(script.relative_to(campaign_dir)),
-                "list": str(listing.relative_to(campaign_dir)),
-                "tasks": names, "ntasks": ntasks, "partition": partition, "time": time,
-                "retry_failed": retry_failed, "final": {},
-            })
-            by_name = sweep_mod.point_by_name(data)
-            for i, name in enumerate(names):
-                by_name[name]["launch"] = {"kind": "slurm", "job_id": job_id, "task": i,
-                                           "at": sweep_mod.now()}
-
-        sweep_mod.update_campaign(campaign_dir, record)
-    return Submission(job_id, names, script, skipped)
+def link_task_logs(campaign_dir: Path, job_id: str, names: Sequence[str]) -> list[str]:
+    """``slurm/<name>.JOB_TASK.out`` -> ``JOB_TASK.out`` for each task (the log named after
+    its run); the links that could not be made, as warnings."""
+    sdir = campaign_dir / SLURM_DIR
+    problems = []
+    for i, name in enumerate(names):
+        link = sdir / f"{name}.{job_id}_{i}.out"
+        try:
+            if link.is_symlink() or link.exists():
+                link.unlink()
+            link.symlink_to(f"{job_id}_{i}.out")
+        except OSError as exc:
+            problems.append(f"could not link {link.name}: {exc}")
+    return problems

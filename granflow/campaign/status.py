@@ -26,7 +26,9 @@ Slurm is asked only about the tasks a point was last submitted to (recorded in
 campaign.json): ``squeue -h -t all -j JOBID --array -o "%i %T %r"``, then
 ``scontrol -o show job JOBID_TASK`` for the exit code of a task that did not complete.
 Final task states are cached in campaign.json, so a cancelled task still shows
-CANCELLED after slurmctld has forgotten the job (MinJobAge).
+CANCELLED after slurmctld has forgotten the job (MinJobAge); where Slurm accounting works
+(``sacct``), a task squeue forgot before any status looked is read from it
+(:func:`granflow.campaign.slurm.job_states`).
 """
 
 from __future__ import annotations
@@ -40,8 +42,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from granflow import rundir_lock, runner
-from granflow.decks import templater
+from granflow import runner
+from granflow.core import lock as rundir_lock
+from granflow.core import rundir
+from granflow.core.rundir import RunDir
 
 from . import slurm as slurm_mod
 from . import sweep as sweep_mod
@@ -112,7 +116,7 @@ def _process_alive(rec: dict[str, Any]) -> bool:
 
 def _read_run(run_dir: Path) -> tuple[dict[str, Any] | None, str]:
     try:
-        return runner.read_run(run_dir), ""
+        return RunDir(run_dir).record(), ""
     except (OSError, json.JSONDecodeError) as exc:
         return None, f"run.json unreadable: {exc}"
 
@@ -266,9 +270,9 @@ def clean_outputs(campaign_dir: Path, campaign: dict[str, Any], name: str) -> li
     busy = rundir_lock.holder(run_dir)
     if busy is not None:
         raise CampaignError(f"{run_dir}: refusing to clean it: {rundir_lock.describe(busy)}")
-    params = templater.load_run(run_dir)
-    keep = set(point.get("inputs") or []) | {templater.PARAMS_FILE, params["deck"],
-                                             rundir_lock.LOCK_FILE}
+    params = RunDir(run_dir).params()
+    keep = set(point.get("inputs") or []) | {rundir.PARAMS_FILE, params["deck"],
+                                             rundir.LOCK_FILE}
     if params.get("experiment_file"):
         keep.add(params["experiment_file"])
     removed = []
@@ -331,21 +335,33 @@ def format_report(rep: dict[str, Any], *, tail: int = 5) -> str:
 
 def wait(campaign_dir: str | Path, names: Iterable[str] | None = None, *, poll: float = 2.0,
          timeout: float | None = None, progress: bool | None = None) -> list[RunStatus]:
-    """Wait until none of ``names`` (default: all points) is queued or running."""
+    """Wait until none of ``names`` (default: all points) is queued or running: a tqdm bar
+    on a terminal, plain lines where stdout is not one (every tenth, at least every 60 s)."""
     from tqdm import tqdm
 
     campaign_dir = Path(campaign_dir).resolve()
     names = set(names) if names is not None else None
     t0 = time.monotonic()
     bar = None
+    plain = None
+    c: Counter = Counter()
     try:
         while True:
             sts = [s for s in statuses(campaign_dir) if names is None or s.name in names]
             c = counts(sts)
+            finished = len(sts) - c["queued"] - c["running"]
             if bar is None:
                 bar = tqdm(total=len(sts), unit="run", desc=f"campaign {campaign_dir.name}",
                            disable=None if progress is None else not progress, dynamic_ncols=True)
-            finished = len(sts) - c["queued"] - c["running"]
+                if runner.plain_progress_wanted(progress):
+                    plain = runner.PlainProgress(
+                        len(sts), label=f"campaign {campaign_dir.name}", unit="run",
+                        initial=finished, detail=lambda _n: (
+                            f", {c['running']} running, {c['queued']} queued, "
+                            f"{c['failed'] + c['cancelled']} failed or cancelled"))
+            elif plain is not None:
+                plain.update(finished)
+                plain.tick()
             bar.n = finished
             bar.set_postfix(queued=c["queued"], running=c["running"], failed=c["failed"], refresh=False)
             bar.refresh()

@@ -43,14 +43,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+from granflow.core.errors import GranflowError
+from granflow.core.rundir import RunDir
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
+from granflow.core.io import atomic_write_text
 from granflow.decks import params as params_mod
 from granflow.decks import templater
-from granflow.io import atomic_write_text
 
 CAMPAIGN_FILE = "campaign.json"
 RUNS_DIR = "runs"
@@ -73,7 +76,7 @@ class SweepError(params_mod.ParameterError):
     """A sweep file that cannot be expanded, or a point that breaks a parameter rule."""
 
 
-class CampaignError(RuntimeError):
+class CampaignError(GranflowError, RuntimeError):
     """A campaign directory that cannot be used as asked; the message says why."""
 
 
@@ -395,7 +398,7 @@ def make_campaign(sweep_path: str | Path, out: str | Path) -> SweepResult:
             new.append(pt)
             continue
         try:
-            rec = templater.load_run(run_dir)
+            rec = RunDir(run_dir).params()
         except (FileNotFoundError, json.JSONDecodeError) as exc:
             raise CampaignError(f"{run_dir} exists but is not a run directory ({exc}); "
                                 "move it away and sweep again") from None

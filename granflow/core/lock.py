@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from granflow.runner import RunError
+from granflow.core.errors import GranflowError
 
 LOCK_FILE = ".granflow.lock"
 #: How long an acquire retries a held lock (it may be a prober's brief shared lock), and
@@ -31,11 +31,11 @@ LOCK_FILE = ".granflow.lock"
 _SETTLE_S = 0.2
 
 
-class RunDirBusy(RunError):
+class RunDirBusy(GranflowError):
     """Another process holds the run directory; ``holder`` is its lock line (may be {})."""
 
     def __init__(self, run_dir: str | Path, holder: dict[str, Any], purpose: str):
-        super().__init__(f"{run_dir}: cannot {purpose}: {describe(holder)}", {})
+        super().__init__(f"{run_dir}: cannot {purpose}: {describe(holder)}")
         self.run_dir = Path(run_dir)
         self.holder = holder
 
