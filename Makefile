@@ -6,7 +6,7 @@ ENGINE ?= lammps
 NP     ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help setup engines wheel-check demo validate validate-both test bench ssh open reproduce-ssh reproduce-open reproduce-avalanche clean
+.PHONY: help setup engines wheel-check demo validate validate-both test test-fast bench ssh open reproduce-ssh reproduce-open reproduce-avalanche clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -38,6 +38,9 @@ validate-both: setup engines  ## analytic checks on both engines
 
 test: setup engines  ## the test suite on the real engines
 	$(BIN)/python -m pytest -q tests
+
+test-fast: setup  ## the fast lane: every test that starts no engine (under a minute)
+	$(BIN)/python -m pytest -q -m "not engine" tests
 
 bench: setup engines  ## engine and dump-reader throughput (writes bench/results/bench.json)
 	$(BIN)/pip install -q -e '.[bench]'

@@ -19,15 +19,15 @@ import pytest
 from granflow import runner
 from granflow.decks import params as P
 from granflow.decks import templater
-from granflow.postproc import runout as R
+from granflow.postproc import avalanche as R
 
-from conftest import ENGINE_PARAMS, granflow
+from conftest import SLOW_ENGINE_PARAMS, granflow
 
 CASE = {"N": 300, "drop_height": "100d", "L": "800d", "t_end": 8.0}
 SHORT = {**CASE, "t_end": 0.3}
 
 
-@pytest.fixture(scope="module", params=ENGINE_PARAMS)
+@pytest.fixture(scope="module", params=SLOW_ENGINE_PARAMS)  # its two runs: ~18 s
 def runs(request, tmp_path_factory):
     engine = request.param
     base = tmp_path_factory.mktemp(f"avalanche-{engine}")

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from granflow.core.rundir import RunDir
 from granflow.campaign import sweep as S
 from granflow.campaign import status as ST
-from granflow.decks import templater
 from granflow.postproc.dump import iter_frames
 
 from conftest import granflow, granflow_exe
@@ -127,6 +127,7 @@ def test_sweep_again_adds_only_missing_points(tmp_path):
 
 # --- local launching on LAMMPS -----------------------------------------------------------
 
+@pytest.mark.engine
 def test_local_campaign_runs_and_collects(tmp_path):
     sw = write_sweep(tmp_path / "s.toml", TINY_COLUMN.format(e_n="[0.6, 0.9]"))
     out = tmp_path / "camp"
@@ -166,6 +167,7 @@ def test_local_campaign_runs_and_collects(tmp_path):
         assert "pyarrow is not installed" in r.stderr
 
 
+@pytest.mark.engine
 def test_collect_applies_a_campaign_fit(tmp_path, monkeypatch):
     from granflow import analyzers
     from granflow.campaign.collect import collect
@@ -194,6 +196,7 @@ restart_every = [0, 20000]
 """
 
 
+@pytest.mark.engine
 def test_killed_launch_relaunches_without_rerunning_completed_points(tmp_path):
     """SIGTERM to the launcher mid-way: its runs write 'interrupted'; a second launch
     resumes the one with restart files, reruns the other from scratch, touches nothing done."""
@@ -227,7 +230,7 @@ def test_killed_launch_relaunches_without_rerunning_completed_points(tmp_path):
     assert [state(n) for n in second] == ["interrupted", "interrupted"]
     done = {n: ((out / "runs" / n / "run.json").read_bytes(),
                 (out / "runs" / n / "run.json").stat().st_mtime_ns,
-                templater.dump_path(out / "runs" / n).stat().st_mtime_ns) for n in first}
+                RunDir(out / "runs" / n).dump().stat().st_mtime_ns) for n in first}
     rep = json.loads(granflow("status", str(out), "--json").stdout)
     assert [r["state"] for r in rep["runs"]] == ["done", "done", "interrupted", "interrupted"]
 
@@ -237,17 +240,18 @@ def test_killed_launch_relaunches_without_rerunning_completed_points(tmp_path):
     for n in first:  # untouched
         f = out / "runs" / n
         assert ((f / "run.json").read_bytes(), (f / "run.json").stat().st_mtime_ns,
-                templater.dump_path(f).stat().st_mtime_ns) == done[n]
+                RunDir(f).dump().stat().st_mtime_ns) == done[n]
     scratch, resumed = run_json(out, second[0]), run_json(out, second[1])
     assert scratch["state"] == resumed["state"] == "completed"
     assert scratch["resumed_from_step"] is None  # no restart files: rerun from the start
     assert resumed["resumed_from_step"] >= 20000  # continued from its restart file
     for n in first + second:  # every dump whole: each frame once, in order, to the last step
         rec = run_json(out, n)
-        steps = [f.timestep for f in iter_frames(templater.dump_path(out / "runs" / n))]
+        steps = [f.timestep for f in iter_frames(RunDir(out / "runs" / n).dump())]
         assert steps == sorted(set(steps)) and steps[-1] == rec["steps"] - rec["steps"] % 2000
 
 
+@pytest.mark.engine
 def test_failed_point_is_retried_only_when_asked(tmp_path):
     sw = write_sweep(tmp_path / "s.toml", TINY_COLUMN.format(e_n="[0.6]"))
     out = tmp_path / "camp"
@@ -268,6 +272,6 @@ def test_failed_point_is_retried_only_when_asked(tmp_path):
     assert run_json(out, "e_n=0.6__N=40")["state"] == "completed"
     assert (out / "runs" / "e_n=0.6__N=30" / "run.json").read_bytes() == before
     assert sorted(p.name for p in (out / "runs" / "e_n=0.6__N=40").iterdir()) == [
-        templater.dump_path(out / "runs" / "e_n=0.6__N=40").name, "experiment.toml", "in.lammps",
+        RunDir(out / "runs" / "e_n=0.6__N=40").dump().name, "experiment.toml", "in.lammps",
         "log.lammps", "params.json", "restart", "run.json"]
     assert [s.state for s in ST.statuses(out)] == ["done", "done"]

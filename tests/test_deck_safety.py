@@ -14,6 +14,7 @@ import os
 
 import pytest
 
+from granflow.core.rundir import RunDir
 from granflow import runner
 from granflow.decks import params as P
 from granflow.decks import templater
@@ -132,6 +133,7 @@ def test_force_replaces_a_run_directory_but_not_through_a_symlink(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.engine
 def test_run_directory_follows_the_umask(tmp_path):
     old = os.umask(0o002)
     try:
@@ -146,7 +148,7 @@ def test_run_directory_follows_the_umask(tmp_path):
 
 def test_params_json_records_the_deck_and_the_experiment_file(tmp_path):
     run_dir = templater.write_run_dir(_p(), "lammps", tmp_path / "r")
-    rec = templater.load_run(run_dir)
+    rec = RunDir(run_dir).params()
     deck = (run_dir / "in.lammps").read_bytes()
     assert rec["deck_sha256"] == hashlib.sha256(deck).hexdigest()
     assert (run_dir / rec["experiment_file"]).read_bytes() == \

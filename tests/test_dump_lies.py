@@ -457,6 +457,7 @@ def real_dumps(tmp_path_factory) -> Path:
     return where
 
 
+@pytest.mark.engine
 def test_real_lammps_dumps_that_lie(real_dumps, tmp_path, gunzip):
     """The engine's own files: a lying count in frame 2 of the text and of the binary
     dump, and the gzipped text cut in the middle of frame 3."""

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from granflow.core import rundir
 from granflow.postproc.dump import DumpError, Frame, dump_info, iter_frames, read_frames
 
 COLS = "id type x y z vx vy vz omegax omegay omegaz radius".split()
@@ -527,6 +528,7 @@ def check_falling(frames: list[Frame]) -> None:
     assert np.all(s[-1]["z"] < s[0]["z"])
 
 
+@pytest.mark.engine
 @pytest.mark.skipif(LAMMPS is None, reason="LAMMPS wheel (lammps + mpich) not installed")
 def test_real_lammps_gzip_with_time(tmp_path):
     cmd, env = LAMMPS
@@ -551,6 +553,7 @@ def test_real_lammps_gzip_with_time(tmp_path):
     assert dump_info(path)["timesteps"] == [0, 50, 100, 150, 200]
 
 
+@pytest.mark.engine
 @pytest.mark.skipif(LAMMPS is None, reason="LAMMPS wheel (lammps + mpich) not installed")
 def test_real_lammps_changing_atom_count(tmp_path):
     cmd, env = LAMMPS
@@ -576,6 +579,7 @@ def test_real_lammps_changing_atom_count(tmp_path):
     check_falling(frames[3:])
 
 
+@pytest.mark.engine
 @pytest.mark.liggghts
 @pytest.mark.skipif(LIGGGHTS is None, reason="LIGGGHTS (liggghts) not installed")
 def test_real_liggghts(tmp_path):
@@ -744,6 +748,7 @@ def lammps_binary(tmp_path_factory) -> Path:
     return where
 
 
+@pytest.mark.engine
 def test_real_lammps_binary_matches_text(lammps_binary):
     """The same run dumped twice: binary holds the doubles, text %g (6 digits) of them."""
     txt, binp = lammps_binary / "dump.txt", lammps_binary / "dump.bin"
@@ -770,6 +775,7 @@ def test_real_lammps_binary_matches_text(lammps_binary):
     assert dump_mod.map_frames(_first_atom, binp, processes=2) == [_first_atom(f) for f in b]
 
 
+@pytest.mark.engine
 def test_real_lammps_binary_truncated(lammps_binary, tmp_path):
     binp = lammps_binary / "dump.bin"
     starts = dump_mod.frame_offsets(binp)
@@ -791,6 +797,7 @@ def test_real_lammps_binary_truncated(lammps_binary, tmp_path):
         assert [f.timestep for f in itertools.islice(iter_frames(path), 3)] == [0, 50, 100]
 
 
+@pytest.mark.engine
 def test_binary_garbage_after_frames(lammps_binary, tmp_path):
     path = tmp_path / "junk.bin"
     path.write_bytes((lammps_binary / "dump.bin").read_bytes() + b"ITEM: TIMESTEP\n")
@@ -799,6 +806,7 @@ def test_binary_garbage_after_frames(lammps_binary, tmp_path):
     assert "DUMPCUSTOM" in str(e.value)
 
 
+@pytest.mark.engine
 def test_truncate_dump_binary_and_resume_join(lammps_binary, tmp_path):
     """runner.truncate_dump cuts a binary dump at the restart step, a torn frame with it,
     and keeps the kept frames aside (LAMMPS rewrites a binary dump: no append)."""
@@ -809,7 +817,7 @@ def test_truncate_dump_binary_and_resume_join(lammps_binary, tmp_path):
     path = tmp_path / "dump.atoms.bin"
     path.write_bytes(raw[: starts[4].offset - 100])  # killed while writing frame 3 (step 150)
     runner.truncate_dump(path, 200)  # the restart is at step 200: frame 3 is torn, cut it
-    part = path.with_name(path.name + runner.DUMP_PART)
+    part = path.with_name(path.name + rundir.DUMP_PART)
     assert not path.exists() and part.read_bytes() == raw[: starts[3].offset]
     path.write_bytes(raw[starts[3].offset:])  # what the resumed engine writes from step 150
     runner.join_resumed_dump(path)
@@ -835,6 +843,7 @@ def test_truncate_dump_text_with_time_items(tmp_path):
     assert path.read_text() == "".join(frames[:2])
 
 
+@pytest.mark.engine
 @pytest.mark.liggghts
 @pytest.mark.skipif(LIGGGHTS is None, reason="LIGGGHTS (liggghts) not installed")
 def test_real_liggghts_binary(tmp_path):

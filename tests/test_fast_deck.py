@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from granflow.core.rundir import RunDir
 from granflow import runner
 from granflow.decks import params as P
 from granflow.decks import templater, tuning
@@ -50,7 +51,7 @@ def test_style_choice_and_record(tmp_path, experiment, overrides, style):
     p = P.resolve(experiment, overrides, engine="lammps")
     out = templater.write_run_dir(p, "lammps", tmp_path / "run")
     deck = (out / "in.lammps").read_text()
-    assert templater.load_run(out)["derived"]["lammps_pair_style"] == style
+    assert RunDir(out).params()["derived"]["lammps_pair_style"] == style
     assert re.search(rf"^pair_style\s+{re.escape(style)}\b", deck, re.M)
     walls = re.findall(r"^fix\s+\S+\s+\S+\s+wall/gran\s+(\S+)", deck, re.M)
     assert set(walls) <= {"hooke" if style == "gran/hooke" else "granular"}
@@ -106,7 +107,7 @@ def _frames(tmp_path: Path, tag: str, overrides: dict) -> list:
     """Run ssh-periodic and return its frames, sorted by id, positions at full precision."""
     p = P.resolve("ssh-periodic", overrides, engine="lammps")
     run_dir = templater.write_run_dir(p, "lammps", tmp_path / tag)
-    dump = run_dir / templater.load_run(run_dir)["run"]["dump_file"]
+    dump = run_dir / RunDir(run_dir).params()["run"]["dump_file"]
     if dump.suffix != ".bin":  # a text dump writes %g (6 digits); round-off needs all 17
         deck = run_dir / "in.lammps"
         deck.write_text(re.sub(r"^(dump\s+atoms .*\n)", r"\1dump_modify     atoms format float %.17e\n",
@@ -122,6 +123,7 @@ def _rel_velocity_diff(a, b) -> float:
     return dv / scale if scale > 0 else dv
 
 
+@pytest.mark.engine
 @pytest.mark.parametrize("base", ["rough", "smooth"])
 def test_fast_and_general_give_the_same_trajectories(tmp_path, base):
     """gran/hooke and granular agree to round-off on a cell with grain, base and wall contacts.
@@ -165,6 +167,7 @@ def test_fast_and_general_give_the_same_trajectories(tmp_path, base):
 CHAOS_FACTOR = 1e3
 
 
+@pytest.mark.engine
 @pytest.mark.parametrize("partner", ["grain", "wall"])
 def test_binary_collision_same_with_both_styles(tmp_path, partner):
     """Head-on (no torque): e_n and t_c identical in both styles and within 1 % of §2.2.6."""

@@ -62,6 +62,7 @@ def test_license_file_matches_pyproject() -> None:
     assert 'license = "GPL-3.0-or-later"' in (ROOT / "pyproject.toml").read_text()
 
 
+@pytest.mark.engine
 def test_installed_wheel_runs_from_outside_the_tree(built: tuple[Path, str], tmp_path: Path) -> None:
     """The wheel's files alone (installed with --target, first on the path) run the commands
     a new user runs first; the run directory it writes is complete."""

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import meshio
 import numpy as np
+import pytest
 
+from granflow.core.rundir import RunDir
 from granflow import runner
 from granflow.decks import params as P
 from granflow.decks import templater
 from granflow.postproc.dump import read_frames
 
 from conftest import granflow
+
+pytestmark = pytest.mark.engine  # every test runs LAMMPS (runner or granflow launch)
 
 
 def test_export_vtk_matches_the_dump(tmp_path):
@@ -19,7 +23,7 @@ def test_export_vtk_matches_the_dump(tmp_path):
     runner.run(run_dir, progress=False)
     r = granflow("export", str(run_dir), "--vtk")
     assert r.returncode == 0, r.stderr
-    frames = read_frames(templater.dump_path(run_dir), sort_by_id=True)
+    frames = read_frames(RunDir(run_dir).dump(), sort_by_id=True)
     vtus = sorted((run_dir / "vtk").glob("frame_*.vtu"))
     assert len(vtus) == len(frames) > 2
     last = meshio.read(vtus[-1])

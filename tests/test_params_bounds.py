@@ -41,7 +41,7 @@ def refused(exp, overrides, match: str, *, render: bool = False, engine: str = "
     return msg
 
 
-# --- the cases of the issue: before -> after -----------------------------------------------
+# --- inputs that once failed late (a traceback, the engine, `new`'s memory): before -> after ---
 
 @pytest.mark.parametrize("exp, overrides, message", [
     # before: ValueError / OverflowError / ZeroDivisionError tracebacks

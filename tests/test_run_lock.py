@@ -18,10 +18,13 @@ from pathlib import Path
 
 import pytest
 
+from granflow.core.rundir import RunDir
 from granflow.decks import templater
 from granflow.postproc.dump import iter_frames
 
 from conftest import ENGINE_PARAMS, granflow, granflow_exe
+
+pytestmark = pytest.mark.engine  # every test runs an engine (granflow run or launch)
 
 EXPERIMENTS = Path(templater.__file__).parent / "experiments"
 #: About 1.5 s of LAMMPS on one core: long enough to be caught running.
@@ -62,7 +65,7 @@ def wait_for(cond, timeout: float = 60.0, what: str = "") -> None:
 
 def whole_dump(run_dir: Path) -> list[int]:
     """The dump's timesteps: each once, in order, to the last step."""
-    steps = [f.timestep for f in iter_frames(templater.dump_path(run_dir))]
+    steps = [f.timestep for f in iter_frames(RunDir(run_dir).dump())]
     rec = run_json(run_dir)
     every = json.loads((run_dir / "params.json").read_text())["run"]["dump_every"]
     assert steps == sorted(set(steps)) and steps[-1] == rec["steps"] - rec["steps"] % every
@@ -78,7 +81,7 @@ def snapshot(run_dir: Path) -> dict[str, tuple[int, bytes]]:
 
 HOLDER = """
 import sys, time
-from granflow.rundir_lock import hold
+from granflow.core.lock import hold
 with hold(sys.argv[1], "test-holder"):
     print("held", flush=True)
     time.sleep(600)
@@ -105,12 +108,12 @@ def test_second_run_resume_and_analyze_of_a_running_dir_are_refused(tmp_path):
         assert r.returncode == 2, (argv, r.stdout, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert f"pid {first.pid}" in r.stderr and "in use by `granflow run`" in r.stderr
-    from granflow.rundir_lock import RunDirBusy, assert_idle
-    from granflow.runner import RunError
+    from granflow.core.lock import RunDirBusy, assert_idle
+    from granflow.core.errors import GranflowError
 
     with pytest.raises(RunDirBusy, match=f"pid {first.pid}") as exc:
         assert_idle(run_dir)
-    assert isinstance(exc.value, RunError) and exc.value.holder["pid"] == first.pid
+    assert isinstance(exc.value, GranflowError) and exc.value.holder["pid"] == first.pid
     assert run_json(run_dir)["pid"] == first.pid  # the refused ones wrote nothing
     first.send_signal(signal.SIGINT)  # done with it: stop it, then resume it
     _, err = first.communicate(timeout=120)
@@ -123,7 +126,7 @@ def test_second_run_resume_and_analyze_of_a_running_dir_are_refused(tmp_path):
 
 
 def test_lock_of_a_sigkilled_holder_never_blocks(tmp_path):
-    from granflow.rundir_lock import RunDirBusy, assert_idle, holder
+    from granflow.core.lock import RunDirBusy, assert_idle, holder
 
     run_dir = new_run(tmp_path, "r", sets=QUICK)
     proc = start_holder(run_dir)
@@ -138,7 +141,7 @@ def test_lock_of_a_sigkilled_holder_never_blocks(tmp_path):
 def test_sigkilled_run_resumes_with_every_attempt_in_run_json(tmp_path):
     """SIGKILL to the runner and its engine: the lock goes with them; --resume continues,
     and run.json lists both attempts."""
-    from granflow.rundir_lock import LOCK_FILE, holder
+    from granflow.core.lock import LOCK_FILE, holder
 
     run_dir = new_run(tmp_path, "r", sets=SLOW)
     proc = subprocess.Popen([granflow_exe(), "run", "-q", str(run_dir)],
@@ -264,7 +267,7 @@ def test_command_shell_runs_in_a_clean_environment(tmp_path, engine):
     r = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", "bash", "-c", rec["command_shell"]],
                        cwd=copy, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr
-    assert "Loop time of" in r.stdout and templater.dump_path(copy).stat().st_size > 0
+    assert "Loop time of" in r.stdout and RunDir(copy).dump().stat().st_size > 0
 
 
 # --- 7. a deck edited after `granflow new` -----------------------------------------------

@@ -10,6 +10,8 @@ import time
 import numpy as np
 import pytest
 
+from granflow.core import rundir
+from granflow.core.rundir import RunDir
 from granflow import runner
 from granflow.decks import params as P
 from granflow.decks import templater
@@ -21,7 +23,7 @@ from conftest import ENGINE_PARAMS, granflow, granflow_exe
 @pytest.mark.parametrize("engine", ENGINE_PARAMS)
 def test_engine_error_is_reported_with_its_line(tmp_path, engine):
     run_dir = templater.write_run_dir(P.resolve("binary-collision", engine=engine), engine, tmp_path / "r")
-    deck = run_dir / templater.deck_name(engine)
+    deck = run_dir / rundir.deck_name(engine)
     deck.write_text(deck.read_text().replace("fix             integrate all nve/sphere",
                                              "fix             integrate all nve/sphere_typo"))
     with pytest.raises(runner.RunError) as exc:
@@ -74,8 +76,8 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, engine):
     assert rec["state"] == "interrupted" and rec["last_step"] < rec["steps"]
     assert granflow("run", "-q", "--resume", str(killed)).returncode == 0
     assert granflow("run", "-q", str(straight)).returncode == 0
-    a = list(iter_frames(templater.dump_path(killed), sort_by_id=True))
-    b = list(iter_frames(templater.dump_path(straight), sort_by_id=True))
+    a = list(iter_frames(RunDir(killed).dump(), sort_by_id=True))
+    b = list(iter_frames(RunDir(straight).dump(), sort_by_id=True))
     steps = [f.timestep for f in a]
     assert steps == sorted(set(steps)) == [f.timestep for f in b]
     np.testing.assert_allclose(a[-1]["x"], b[-1]["x"], rtol=0, atol=1e-12)
@@ -99,7 +101,7 @@ def test_two_mpi_ranks_give_the_same_pulse(tmp_path, engine):
     run_dir = templater.write_run_dir(p, engine, tmp_path / "np2")
     rec = runner.run(run_dir, np=2, progress=False)
     assert rec["np"] == 2 and "2 procs" in (run_dir / f"log.{engine}").read_text()
-    frames = list(iter_frames(templater.dump_path(run_dir), sort_by_id=True))
+    frames = list(iter_frames(RunDir(run_dir).dump(), sort_by_id=True))
     t = np.array([f.timestep for f in frames]) * p["dt"]
     v = np.stack([f["vx"] for f in frames])
     from granflow.validation import measure
@@ -107,6 +109,7 @@ def test_two_mpi_ranks_give_the_same_pulse(tmp_path, engine):
     assert two.c == pytest.approx(one.c, rel=1e-9)
 
 
+@pytest.mark.engine
 def test_ensure_run_reuses_a_completed_run(tmp_path):
     run_dir = runner.ensure_run("binary-collision", {"v0": 0.3}, "lammps", tmp_path / "r")
     first = (run_dir / "run.json").read_text()

@@ -21,6 +21,8 @@ import pytest
 
 from conftest import granflow
 
+pytestmark = [pytest.mark.engine, pytest.mark.slow]  # a Slurm cluster running engine jobs
+
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "cluster" / "local_slurm.sh"
 

@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from conftest import ENGINE_PARAMS, granflow, needs_liggghts
+from conftest import ENGINE_PARAMS, SLOW_ENGINE_PARAMS, granflow, needs_liggghts
 from granflow.decks import params, templater
 from granflow.decks.params import ParameterError
 from granflow.postproc import ssh_open
@@ -35,7 +35,7 @@ def _small_channel(engine: str, tmp_path_factory) -> tuple:
     return _RUNS[engine]
 
 
-@pytest.fixture(scope="module", params=ENGINE_PARAMS)
+@pytest.fixture(scope="module", params=SLOW_ENGINE_PARAMS)  # the small channel: ~50 s
 def small_channel(request, tmp_path_factory):
     return _small_channel(request.param, tmp_path_factory)
 
@@ -118,6 +118,7 @@ def test_bcre_fit_of_the_run(small_channel):
     assert (out / "analysis" / "analysis.json").is_file()
 
 
+@pytest.mark.engine
 def test_congested_jet_fails_the_run(tmp_path):
     # A jet inside the pile (1d above a nearly flat channel): insertions are refused as the
     # grains pile up under it, and the runner must say so instead of finishing quietly.
@@ -130,6 +131,8 @@ def test_congested_jet_fails_the_run(tmp_path):
     assert json.loads((out / "run.json").read_text())["state"] == "failed"
 
 
+@pytest.mark.engine
+@pytest.mark.slow
 @pytest.mark.liggghts
 @needs_liggghts
 def test_engines_agree_on_the_heap(tmp_path_factory):

@@ -23,7 +23,7 @@ import pytest
 from granflow import runner
 from granflow.decks import params as P
 from granflow.decks import templater
-from granflow.postproc import supported as S
+from granflow.postproc import supported_periodic as S
 
 from conftest import ENGINE_PARAMS, granflow
 

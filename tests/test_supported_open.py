@@ -24,14 +24,14 @@ import pytest
 from granflow import runner
 from granflow.decks import params as P
 from granflow.decks import templater
-from granflow.postproc import jam_front as J
+from granflow.postproc import supported_open as J
 
-from conftest import ENGINE_PARAMS, granflow
+from conftest import SLOW_ENGINE_PARAMS, granflow
 
 CASES = {"dense": {"v0": 2.0, "t_end": 1.2}, "fast": {"v0": 16.0, "t_end": 0.25}}
 
 
-@pytest.fixture(scope="module", params=ENGINE_PARAMS)
+@pytest.fixture(scope="module", params=SLOW_ENGINE_PARAMS)  # its runs: ~17 s
 def runs(request, tmp_path_factory):
     engine = request.param
     base = tmp_path_factory.mktemp(f"supported-open-{engine}")

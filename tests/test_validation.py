@@ -31,6 +31,8 @@ def _assert_all_within_tolerance(out: dict) -> None:
         assert c["ok"]
 
 
+@pytest.mark.engine
+@pytest.mark.slow  # ~10 s: every check on both engines
 @needs_liggghts
 @pytest.mark.liggghts
 def test_validate_thesis_parameters_both_engines():
@@ -42,6 +44,8 @@ def test_validate_thesis_parameters_both_engines():
         assert by[(name, "lammps")] == pytest.approx(by[(name, "liggghts")], rel=1e-6)
 
 
+@pytest.mark.engine
+@pytest.mark.slow  # ~10 s: every check on both engines
 @needs_liggghts
 @pytest.mark.liggghts
 def test_validate_other_parameter_set_both_engines():
@@ -53,6 +57,7 @@ def test_validate_other_parameter_set_both_engines():
     assert [c["expected"] for c in out["checks"] if c["name"] == "sound-speed"][0] == pytest.approx(expected_c)
 
 
+@pytest.mark.engine
 def test_validate_table_on_lammps():
     r = granflow("validate", "collision", "--engine", "lammps")
     assert r.returncode == 0, r.stderr

@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from granflow.engine_paths import engine_command, engine_env
+from granflow.engines import engine_command, engine_env
 from granflow.postproc.dump import read_frames
 from granflow.wall_meshes import (Mesh, MeshError, channel_meshes, read_stl, rectangle,
                                   validate_mesh, validate_stl, write_stl)
@@ -166,6 +166,8 @@ def test_ascii_stl_round_trip_preserves_geometry(tmp_path):
 # ----------------------------------------------------------------------------- LIGGGHTS
 
 
+@pytest.mark.engine
+@pytest.mark.liggghts
 @needs_liggghts
 def test_liggghts_loads_generated_stl_as_walls(tmp_path):
     """Three frictionless grains on the mesh base: one settles, two slide into the side walls.
