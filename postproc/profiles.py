@@ -53,7 +53,10 @@ __all__ = [
     "wall_slip",
     "WallStress",
     "wall_pressure_profile",
+    "WallStressAccumulator",
     "hydrostatic_pressure",
+    "pad_slabs",
+    "growing_edges",
 ]
 
 # Upper bound on the number of (grain, slab) pairs evaluated at once by
@@ -243,6 +246,22 @@ def _slab_sums(coord, values, edges, index: np.ndarray | None = None) -> tuple[n
     return sums.reshape((nslab,) + values.shape[1:]), count
 
 
+def pad_slabs(values: np.ndarray, n: int) -> np.ndarray:
+    """``values`` (slabs along the first axis) with zero slabs appended up to ``n``."""
+    values = np.asarray(values)
+    if values.shape[0] >= n:
+        return values
+    pad = np.zeros((n - values.shape[0],) + values.shape[1:], dtype=values.dtype)
+    return np.concatenate([values, pad])
+
+
+def growing_edges(start: float, top: float, step: float) -> np.ndarray:
+    """``np.arange(start, top, step)``: slab edges from ``start`` to past ``top``. For one
+    ``start`` and ``step`` the edges of a lower ``top`` are the first ones of a higher
+    (numpy fills start + i × Δ), which :meth:`ProfileAccumulator.extend` relies on."""
+    return np.arange(start, top, step)
+
+
 def _divide(sums: np.ndarray, count: np.ndarray) -> np.ndarray:
     c = count.reshape(count.shape + (1,) * (sums.ndim - 1))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -300,6 +319,20 @@ class ProfileAccumulator:
             else:
                 self._sums[name] = sums
                 self._counts[name] = cnt
+
+    def extend(self, edges) -> None:
+        """Go on with ``edges``, the current edges continued upwards (the same first edges,
+        more slabs): the new slabs start empty. A grid whose top is known only after the
+        last frame grows with the frames, and every slab's sums are those of a grid made
+        that tall from the start (a slab's sum does not depend on the slabs above it)."""
+        edges = _check_edges(edges)
+        n_old = self.edges.size
+        if edges.size < n_old or not np.array_equal(edges[:n_old], self.edges):
+            raise ValueError("extend: the new edges must begin with the current ones")
+        self.edges = edges
+        self._count = pad_slabs(self._count, edges.size - 1)
+        self._sums = {k: pad_slabs(v, edges.size - 1) for k, v in self._sums.items()}
+        self._counts = {k: pad_slabs(v, edges.size - 1) for k, v in self._counts.items()}
 
     @property
     def count(self) -> np.ndarray:
@@ -525,11 +558,65 @@ def wall_pressure_profile(y_contact, f_normal, f_tangential, edges, wall_area_pe
         raise ValueError("y_contact, f_normal and f_tangential need one row per contact")
     sum_n, count = _slab_sums(y_contact, fn, edges)
     sum_t, _ = _slab_sums(y_contact, ft, edges)
+    return _wall_stress(sum_n, sum_t, count, wall_area_per_slab, n_frames)
+
+
+def _wall_stress(sum_n, sum_t, count, wall_area_per_slab, n_frames: int) -> WallStress:
+    """p_n = Σ|F_n|/(A n_frames), shear = |ΣF_t|/(A n_frames), μ* = |ΣF_t|/Σ|F_n| per slab."""
     norm_t = np.linalg.norm(sum_t, axis=-1)
     area = np.broadcast_to(np.asarray(wall_area_per_slab, dtype=float), count.shape) * n_frames
     with np.errstate(invalid="ignore", divide="ignore"):
         mu = np.where(sum_n > 0, norm_t / np.where(sum_n > 0, sum_n, 1.0), np.nan)
     return WallStress(pressure=sum_n / area, shear=norm_t / area, mu_star=mu, count=count)
+
+
+class WallStressAccumulator:
+    """:func:`wall_pressure_profile` over frames without keeping their contacts.
+
+    ``add`` one frame's contacts (height, normal force, tangential force as in
+    :func:`wall_pressure_profile`); ``extend`` the slabs upwards as
+    :meth:`ProfileAccumulator.extend`; ``profile(wall_area_per_slab, n_frames)`` gives the
+    :class:`WallStress`. The sums are added contact by contact in the order given
+    (``np.add.at``, as ``np.bincount`` adds), so the result is that of one
+    :func:`wall_pressure_profile` call on every frame's contacts concatenated, to the bit.
+    """
+
+    def __init__(self, edges, tangential_components: int = 2) -> None:
+        self.edges = _check_edges(edges)
+        n = self.edges.size - 1
+        self._sum_n = np.zeros(n)
+        self._sum_t = np.zeros((n, tangential_components))
+        self._count = np.zeros(n, dtype=np.int64)
+
+    def extend(self, edges) -> None:
+        edges = _check_edges(edges)
+        n_old = self.edges.size
+        if edges.size < n_old or not np.array_equal(edges[:n_old], self.edges):
+            raise ValueError("extend: the new edges must begin with the current ones")
+        self.edges = edges
+        n = edges.size - 1
+        self._sum_n, self._sum_t, self._count = (pad_slabs(a, n) for a in (self._sum_n, self._sum_t, self._count))
+
+    def add(self, y_contact, f_normal, f_tangential) -> None:
+        y_contact = np.asarray(y_contact, dtype=float).ravel()
+        fn = np.asarray(f_normal, dtype=float)
+        fn = np.linalg.norm(fn, axis=-1) if fn.ndim == 2 else np.abs(fn.ravel())
+        ft = np.asarray(f_tangential, dtype=float)
+        if ft.ndim == 1:
+            ft = ft[:, None]
+        if fn.shape != y_contact.shape or ft.shape != (y_contact.size, self._sum_t.shape[1]):
+            raise ValueError("y_contact, f_normal and f_tangential need one row per contact")
+        k = _slab_index(y_contact, self.edges)
+        inside = k >= 0
+        k = k[inside]
+        np.add.at(self._sum_n, k, fn[inside])
+        for j in range(ft.shape[1]):
+            np.add.at(self._sum_t[:, j], k, ft[inside, j])
+        self._count += np.bincount(k, minlength=self._count.size)
+
+    def profile(self, wall_area_per_slab, n_frames: int = 1) -> WallStress:
+        return _wall_stress(self._sum_n.copy(), self._sum_t.copy(), self._count.astype(float),
+                            wall_area_per_slab, n_frames)
 
 
 def hydrostatic_pressure(y, nu, rho_s, g, phi) -> np.ndarray:

@@ -405,3 +405,74 @@ def test_searchsorted_by_arithmetic_matches_numpy():
                             [np.nan, -np.inf, np.inf]])
         for side in ("left", "right"):
             np.testing.assert_array_equal(_searchsorted(edges, v, side), np.searchsorted(edges, v, side=side))
+
+
+# --------------------------------------------------------------------------------------
+# grids that grow with the frames (the streamed analyses' y profiles)
+# --------------------------------------------------------------------------------------
+
+
+def _frames(rng, n_frames=12, n=300, d=0.008):
+    """Frames whose highest grain rises now and then (the grid's top grows)."""
+    for k in range(n_frames):
+        top = d * (5 + 2 * k + rng.random())
+        y = rng.uniform(0, top, n)
+        yield y, np.full(n, 0.5 * d), rng.normal(size=n), rng.normal(size=(n, 2))
+
+
+def test_growing_edges_begin_with_the_edges_of_a_lower_top():
+    for top in np.linspace(0.01, 0.3, 97):
+        short, tall = P.growing_edges(-0.004, top, 0.0008), P.growing_edges(-0.004, top * 1.7, 0.0008)
+        assert np.array_equal(short, tall[:short.size])
+
+
+def test_a_grown_accumulator_equals_one_made_tall_from_the_start_to_the_bit():
+    d = 0.008
+    frames = list(_frames(np.random.default_rng(3)))
+    top = max(float(y.max()) for y, *_ in frames) + d
+    edges = P.growing_edges(-0.5 * d, top + 0.5 * d, 0.5 * d)
+    tall = P.ProfileAccumulator(edges)
+    grown, grid, nu_grown, nu_tall = None, None, np.zeros(0), np.zeros(edges.size - 1)
+    wall_tall = P.WallStressAccumulator(edges)
+    wall_grown = None
+    seen = -np.inf
+    for y, r, v, ft in frames:
+        seen = max(seen, float(y.max()))
+        g = P.growing_edges(-0.5 * d, seen + d + 0.5 * d, 0.5 * d)
+        if grown is None:
+            grown, wall_grown, grid = P.ProfileAccumulator(g), P.WallStressAccumulator(g), g
+        elif g.size > grid.size:
+            grown.extend(g)
+            wall_grown.extend(g)
+            grid = g
+        nu_grown = P.pad_slabs(nu_grown, grid.size - 1)
+        for acc in (tall, grown):
+            acc.add(y, y=y, vx=v)
+        nu_tall += packing_fraction_profile(y, r, edges, 1e-4)
+        nu_grown += packing_fraction_profile(y, r, grid, 1e-4)
+        wall_tall.add(y, v, ft)
+        wall_grown.add(y, v, ft)
+    assert np.array_equal(grown.edges, edges)
+    assert np.array_equal(grown.count, tall.count)
+    for name in ("y", "vx"):
+        assert np.array_equal(grown.mean(name), tall.mean(name), equal_nan=True)
+    assert np.array_equal(nu_grown, nu_tall)
+    a, b = wall_grown.profile(0.1, 12), wall_tall.profile(0.1, 12)
+    for field in ("pressure", "shear", "mu_star", "count"):
+        assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True)
+    with pytest.raises(ValueError, match="begin with the current"):
+        grown.extend(edges[1:])
+
+
+def test_wall_stress_accumulator_equals_one_call_on_the_concatenated_contacts():
+    rng = np.random.default_rng(5)
+    edges = np.linspace(0.0, 0.2, 41)
+    frames = [(rng.uniform(0, 0.2, m), rng.normal(size=m), rng.normal(size=(m, 2)))
+              for m in rng.integers(20, 200, 9)]
+    acc = P.WallStressAccumulator(edges)
+    for y, fn, ft in frames:
+        acc.add(y, fn, ft)
+    one = P.wall_pressure_profile(*(np.concatenate(c) for c in zip(*frames)), edges, 0.05, n_frames=9)
+    got = acc.profile(0.05, n_frames=9)
+    for field in ("pressure", "shear", "mu_star", "count"):  # bit for bit: the same additions in order
+        assert np.array_equal(getattr(got, field), getattr(one, field), equal_nan=True)
