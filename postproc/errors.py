@@ -2,21 +2,22 @@
 catches the errors), the provenance every analysis record starts with, and the writer of a
 run's ``analysis/`` folder."""
 
+from granflow.core.errors import GranflowError
+from granflow.core.rundir import ANALYSIS_DIR, RunDir
 
-class AnalysisError(ValueError):
+
+class AnalysisError(GranflowError, ValueError):
     """The run cannot be analysed as asked (not finished, no steady state, ...)."""
 
 
 def load_finished_run(run_dir, experiment: str) -> tuple[dict, dict]:
     """(params.json record, run.json record) of a completed run of ``experiment``;
     AnalysisError naming the run otherwise."""
-    from granflow.decks.templater import load_run
-    from granflow.runner import read_run
-
-    rec = load_run(run_dir)
+    rd = RunDir(run_dir)
+    rec = rd.params()
     if rec["experiment"] != experiment:
         raise AnalysisError(f"{run_dir}: experiment {rec['experiment']}, not {experiment}")
-    run = read_run(run_dir) or {}
+    run = rd.record() or {}
     if run.get("state") != "completed":
         raise AnalysisError(f"{run_dir}: run state is {run.get('state', 'not started')!r}, "
                             "not 'completed'")
@@ -44,20 +45,17 @@ def provenance(rec: dict, run: dict) -> dict:
     }
 
 
-#: The folder of a run directory that its analysis writes.
-ANALYSIS_DIR = "analysis"
 
 
 def write_outputs(run_dir, record: dict, tables: dict, figures=None):
     """Write ``run_dir/analysis/``: ``analysis.json`` (``record``), one CSV per entry of
-    ``tables`` (file name -> columns, :func:`granflow.io.columns_csv`), each atomically, then
+    ``tables`` (file name -> columns, :func:`granflow.core.io.columns_csv`), each atomically, then
     ``figures(out_dir)`` if given; returns the folder."""
     import json
-    from pathlib import Path
 
-    from granflow.io import atomic_write_text, columns_csv
+    from granflow.core.io import atomic_write_text, columns_csv
 
-    out = Path(run_dir) / ANALYSIS_DIR
+    out = RunDir(run_dir).analysis_dir
     out.mkdir(exist_ok=True)
     atomic_write_text(out / "analysis.json", json.dumps(record, indent=2, default=float) + "\n")
     for name, columns in tables.items():

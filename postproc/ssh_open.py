@@ -1,9 +1,9 @@
 """Analysis of one open-channel SSH run (thesis §5.2.1, §5.3): from the run to numbers.
 
-``analyze_run(run_dir)`` reads the run's time series (grains in the channel N(t) and grains
-inserted n_in(t), every ``series_dt``; n_out = n_in − N left through the outlet) and its
-dump frames, and returns
-an :class:`OpenAnalysis`:
+``analyze_run(run_dir)`` (:class:`SSHOpen`, on :class:`base.RunAnalysis`) reads the run's
+time series (grains in the channel N(t) and grains inserted n_in(t), every ``series_dt``;
+n_out = n_in − N left through the outlet) and its dump frames in the steady window
+(streamed twice, never held), and returns an :class:`OpenAnalysis`:
 
 - inflow: the achieved rate Q_in (slope of the inserted count n_in) against the requested Q,
   Q_in(t), Q_out(t) and Q_SSH = Q_in − Q_out (Fig. 5.28);
@@ -32,13 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from granflow.run_checks import inflow_rate
-
-from . import channel, profiles, steady
-from .dump import iter_frames
+from . import channel, fits, profiles, steady
+from .base import AnalysisResult, RunAnalysis, Table, saved_or_new_record
 from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
-from .errors import AnalysisError, load_finished_run, provenance, write_outputs
-from .series import read_series
+from .errors import AnalysisError
+from .series import inflow_rate, read_series
 
 #: The uniform part of the channel starts this many d past the jet's end (the thesis's
 #: transition zone between the feeding and the established flow, §5.1.1 Fig. 5.5) ...
@@ -59,13 +57,70 @@ WAVE_BIN_D = 1.0
 WAVE_MIN_SEMBLANCE = 0.5
 
 
-@dataclass
-class OpenAnalysis:
-    record: dict[str, Any]
-    series: dict[str, np.ndarray]
-    along_x: dict[str, np.ndarray]
-    surface: dict[str, np.ndarray]
-    waves: dict[str, np.ndarray] = field(default_factory=dict)
+SERIES_UNITS = {"N_channel": "grains", "n_out": "grains", "n_in": "grains", "Q_in": "grains/s",
+                "Q_out": "grains/s", "Q_ssh": "grains/s"}
+
+
+@dataclass(frozen=True, eq=False)
+class OpenAnalysis(AnalysisResult):
+    """One open-channel SSH run: ``record``, the time ``series`` (N, n_in, n_out, A_t, the
+    flow rates), the flowing layer ``along_x``, the free ``surface`` H(x) and the traffic
+    ``waves`` δH(x, t) (empty when not measured)."""
+
+    series: Table
+    along_x: Table
+    surface: Table
+    waves: Table = field(default_factory=lambda: Table({}))
+
+    TABLES = {"series.csv": "series", "along_x.csv": "along_x", "surface.csv": "surface"}
+
+    def summary(self) -> str:
+        """A few lines for the terminal."""
+        r = self.record
+        i, p, fl, w = r["inflow"], r["phi"], r["flowing_layer"], r["steady_window"]
+        fit = r["heap"]["bcre_fit"]
+        lines = [
+            f"inflow Q = {i['Q_achieved']:.4g} grains/s ({100 * i['Q_achieved_rel']:.1f} % of the requested "
+            f"{i['Q_requested']:.4g}); front at the outlet at {r['front_at_outlet_s']:.3g} s",
+            f"steady window t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s ({w['frames']} frames), "
+            f"N = {r['N_steady']:.0f} grains in the channel, Q_out/Q_in = {i['Q_out_over_Q_in']:.3f}",
+            f"phi1 = {p['phi1']:.2f}, phi2 = {p['phi2']:.2f}, phi3 = {p['phi3']:.2f} deg (spread "
+            f"{p['spread']:.2f}); from the surface {p['from_surface']:.2f} ± {p['from_surface_err']:.2f} deg "
+            f"(theta = {r['parameters']['theta']:g})",
+            f"h = {fl['h_mean_d']:.2f} d (h/W = {fl['h_over_W']:.3f}), along x within "
+            f"{100 * fl['h_max_rel_dev']:.0f} % (h) and {100 * fl['v_surface_max_rel_dev']:.0f} % (V_surface)",
+        ]
+        if fit:
+            lines.append(f"heap: A_inf = {fit['A_inf_m2'] / r['parameters']['d'] ** 2:.4g} d^2, tau = "
+                         f"{fit['tau_s']:.3g} ± {fit['tau_err_s']:.2g} s, gamma = {fit['gamma_per_s']:.3g} /s, "
+                         f"rms residual {100 * fit['residual_rms_rel']:.1f} % of A_inf; BCRE angle "
+                         f"{fit['phi_bcre']:.2f} deg")
+        return "\n  ".join(lines)
+
+    def figures(self, out_dir: Path) -> list[Path]:
+        from . import plots
+
+        return plots.open_run_figures(self, out_dir)
+
+    @classmethod
+    def row(cls, record: dict[str, Any]) -> dict[str, float]:
+        """Q achieved, φ1–φ3 and from the surface, tan φ1, h and its uniformity, N in the
+        steady state, the heap's BCRE fit (A∞, τ, γ; NaN without one)."""
+        r = record
+        v, p, fl = r["parameters"], r["phi"], r["flowing_layer"]
+        fit = r["heap"]["bcre_fit"] or {}
+        nan = float("nan")
+        return {
+            "W_d": v["W"] / v["d"], "Q_achieved": r["inflow"]["Q_achieved"],
+            "phi1": p["phi1"], "phi2": p["phi2"], "phi3": p["phi3"], "phi_surface": p["from_surface"],
+            "tan_phi": float(np.tan(np.radians(p["phi1"]))), "mu_G_P": v["mu_wall"],
+            "h_d": fl["h_mean_d"], "h_over_W": fl["h_over_W"], "h_max_rel_dev": fl["h_max_rel_dev"],
+            "N_steady": r["N_steady"],
+            "A_inf_d2": fit.get("A_inf_m2", nan) / v["d"] ** 2,
+            "tau_s": fit.get("tau_s", nan), "tau_err_s": fit.get("tau_err_s", nan),
+            "gamma_per_s": fit.get("gamma_per_s", nan),
+            "gamma_err_per_s": fit.get("gamma_err_per_s", nan),
+        }
 
 
 def _uniform_region(v: dict[str, Any], d: float) -> tuple[float, float]:
@@ -78,197 +133,272 @@ def _uniform_region(v: dict[str, Any], d: float) -> tuple[float, float]:
     return lo, hi
 
 
-def _heap_packing(frames, d: float, W: float, x_lo: float, x_hi: float, y_base: float) -> float:
-    """Mean packing fraction of the static heap, in the uniform region between 1 d above
-    the base and 1 d below the flowing layer's base; NU_HEAP_DEFAULT if thinner than 2 d."""
-    if y_base - 2 * d < 2 * d:
-        return NU_HEAP_DEFAULT
-    edges = np.array([d, y_base - d])
-    nu = 0.0
-    for f in frames:
-        sel = (f["x"] >= x_lo) & (f["x"] < x_hi)
-        nu += profiles.packing_fraction_profile(f["y"][sel], f["radius"][sel], edges,
-                                                (x_hi - x_lo) * W)[0]
-    return float(nu / len(frames))
+class SSHOpen(RunAnalysis):
+    """A finished ``ssh-open`` run, its steady frames streamed twice.
+
+    Before: the time series (inflow, outflow, grains in the channel) and the steady window
+    (found on N(t) unless ``window`` is given; ``steady_tol`` the plateau test's relative
+    tolerance, default the run's ``steady_tol``, else 5 %). Pass 1: the grains of the
+    uniform region (x, y, z, V_x, V_y, R; the estimators of φ, H(x) and the flowing layer
+    average "sur plusieurs instants" over them together) and each frame's H(x) for the
+    traffic waves. Pass 2: the flowing grains' count and the heap's packing, which need
+    the speed threshold and the flowing layer's base that pass 1 gave.
+
+    Memory: the uniform region's grains over the steady window, six columns (not the
+    frames): φ1–φ3's threshold is a percentile of all their speeds and H(x), h(x) are
+    profiles of all of them.
+    """
+
+    experiment = "ssh-open"
+    passes = 2
+    COLUMNS = ("x", "y", "z", "vx", "vy", "radius")
+
+    def __init__(self, run_dir: str | Path, *, window: tuple[float, float] | None = None,
+                 steady_tol: float | None = None) -> None:
+        super().__init__(run_dir)
+        v = self.values
+        self.d, self.L, self.W, self.theta, self.q_req = v["d"], v["L"], v["W"], v["theta"], v["Q"]
+        self.steady_tol = v.get("steady_tol", STEADY_REL_TOL) if steady_tol is None else steady_tol
+        self.user_window = window
+
+    def _prepare(self) -> None:
+        v, d, run_dir, steady_tol = self.values, self.d, self.run_dir, self.steady_tol
+        # Time series: inflow, outflow, grains in the channel.
+        s = read_series(run_dir, self.dt)
+        t, n_channel = s.time, s["n_channel"]
+        n_in = np.maximum(s["n_in"], 0)  # inserted so far (the step-0 sample of an empty channel: 0)
+        n_out = n_in - n_channel  # left through the outlet (the runner checked that no other way)
+        t_stop = min(v.get("t_inflow", math.inf), float(t[-1]))
+        self.q_in = inflow_rate(t, n_in, t_stop)
+        self.rates = channel.net_inflow(t, n_in, n_out)
+        reached = np.flatnonzero(n_out > 0)
+        if reached.size == 0:
+            raise AnalysisError(f"{run_dir}: no grain reached the outlet in {t[-1]:.3g} s; run longer")
+        self.t_front = float(t[reached[0]])
+        self.inflow = t <= t_stop * (1 + 1e-9)
+        if self.user_window is None:
+            w = steady.steady_window(t[self.inflow], n_channel[self.inflow], rel_tol=steady_tol)
+            if w is None:
+                raise AnalysisError(
+                    f"{run_dir}: no steady state: N(t) has no plateau within {steady_tol:.0%} while "
+                    "the inflow runs (run longer, loosen --steady-tol, or give --window T0:T1)")
+            t0, t1, self.criterion = w.t_start, w.t_end, w.criterion
+        else:
+            t0, t1 = self.user_window
+            self.criterion = f"given by the user: t in [{t0}, {t1}] s"
+        self.window = (t0, t1)
+        self.t, self.n_channel, self.n_in, self.n_out = t, n_channel, n_in, n_out
+        try:
+            self.region: tuple[float, float] | None = _uniform_region(v, d)
+            self.region_error = None
+        except AnalysisError as exc:  # said after the frame count, as the frames come first
+            self.region, self.region_error = None, exc
+        x_lo, x_hi = self.region or (0.0, 1.0)
+        self.wave_edges = np.arange(x_lo, x_hi + 0.5 * WAVE_BIN_D * d, WAVE_BIN_D * d)
+        self.parts: dict[str, list[np.ndarray]] = {k: [] for k in self.COLUMNS}
+        self.frame_times: list[float] = []
+        self.H_rows: list[np.ndarray] = []
+        self.wave_error: ValueError | None = None
+        self.n_fast = 0
+        self.nu_heap_sum = 0.0
+
+    def _single_frame(self, f) -> None:
+        if self.region is None:
+            return
+        x_lo, x_hi = self.region
+        if self.pass_index == 0:
+            uni = (f["x"] >= x_lo) & (f["x"] < x_hi)
+            for k in self.COLUMNS:
+                self.parts[k].append(f[k][uni])
+            self.frame_times.append(f.timestep * self.dt)
+            if self.wave_error is None:
+                try:
+                    hf = channel.surface_height_field([f.timestep * self.dt], [f["x"]], [f["y"]], d=self.d,
+                                                      x_edges=self.wave_edges, min_count=5)
+                    self.H_rows.append(hf.H[0])
+                except ValueError as exc:
+                    self.wave_error = exc
+        else:
+            speeds = np.hypot(f["vx"], f["vy"])
+            self.n_fast += int(np.sum(speeds >= self.phis["v_min"]))
+            if self.heap_slab is not None:
+                sel = (f["x"] >= x_lo) & (f["x"] < x_hi)
+                self.nu_heap_sum += profiles.packing_fraction_profile(
+                    f["y"][sel], f["radius"][sel], self.heap_slab, (x_hi - x_lo) * self.W)[0]
+
+    def _end_pass(self) -> None:
+        if self.pass_index == 0:
+            t0, t1 = self.window
+            self.require_frames(3, "{run_dir}: only {n} dump frames in the steady window "
+                                   f"[{t0:.3g}, {t1:.3g}] s; dump more often (dump_dt)")
+            if self.region_error is not None:
+                raise self.region_error
+            self.nf = self.n_frames
+            self._estimators()
+
+    def _estimators(self) -> None:
+        """Between the passes: φ (§5.2.1), H(x) and the flowing layer along x over pass 1's grains."""
+        d, theta, nf, run_dir = self.d, self.theta, self.nf, self.run_dir
+        x_lo, x_hi = self.region
+        sub = {k: np.concatenate(p) for k, p in self.parts.items()}
+        del self.parts
+        # Free-surface angle: velocities (§5.2.1) and the surface's slope.
+        self.phis = channel.phi_estimators(sub["x"], sub["y"], sub["vx"], sub["vy"], d=d, theta=theta,
+                                           z=sub["z"])
+        n_bins = max(3, int((x_hi - x_lo) / (2 * d)))
+        surf_edges = np.linspace(x_lo, x_hi, n_bins + 1)
+        self.surf = surf = channel.free_surface_profile(sub["x"], sub["y"], d=d, bins=surf_edges,
+                                                        radius=sub["radius"], min_count=10 * nf)
+        ok = np.isfinite(surf.H)
+        self.angle = channel.phi_from_surface(surf.x_centres[ok], surf.H[ok], theta)
+        # The flowing layer along x: uniformity.
+        win_edges = np.linspace(x_lo, x_hi, N_WINDOWS + 1)
+        try:
+            self.ax = channel.profiles_along_x(sub["x"], sub["y"], sub["vx"], d=d, x_edges=win_edges,
+                                               radius=sub["radius"])
+        except ValueError as exc:
+            raise AnalysisError(f"{run_dir}: the flowing layer along x: {exc}") from None
+        # The static heap's packing, in the uniform region between 1 d above the base and
+        # 1 d below the flowing layer's base (pass 2); NU_HEAP_DEFAULT if thinner than 2 d.
+        y_base = float(np.nanmin(self.ax.y_base))
+        self.heap_slab = None if y_base - 2 * d < 2 * d else np.array([d, y_base - d])
+
+    def _conclude(self) -> OpenAnalysis:
+        d, L, W, theta, q_req = self.d, self.L, self.W, self.theta, self.q_req
+        t0, t1 = self.window
+        t, n_channel, n_in, n_out, inflow = self.t, self.n_channel, self.n_in, self.n_out, self.inflow
+        q_in, rates, nf, phis, surf, angle, ax = (self.q_in, self.rates, self.nf, self.phis, self.surf,
+                                                  self.angle, self.ax)
+        x_lo, x_hi = self.region
+        in_w = (t >= t0) & (t <= t1)
+        h_mean = float(np.nanmean(ax.h))
+
+        # Heap growth (§5.3): A_t from N(t), the grains of the flowing layer and the jet removed.
+        n_flow = float(np.int64(self.n_fast) / nf)
+        nu_heap = NU_HEAP_DEFAULT if self.heap_slab is None else float(self.nu_heap_sum / nf)
+        area = channel.heap_area_from_counts(n_channel, n_flowing=n_flow, d=d, nu=nu_heap, W=W)
+        # Fitted from the first sample where the heap exists (N above the flowing layer's
+        # count), with t0 free: before it the channel is still filling with flowing grains.
+        started = np.flatnonzero(inflow & (area > 0))
+        grow = inflow & (t >= (t[started[0]] if started.size else math.inf))
+        bcre = None
+        try:
+            bcre = channel.fit_bcre(t[grow], area[grow], t0=None)
+        except (RuntimeError, ValueError):
+            pass
+        phi_bcre = (float(channel.heap_angle_from_area(bcre.A_inf, L, theta)) if bcre else None)
+
+        # Traffic waves (§5.3.6) over the steady frames, across the uniform region.
+        waves: dict[str, np.ndarray] = {}
+        wave_rec: dict[str, Any] = {"frames": nf, "dump_dt_s": self.params_record["run"]["dump_every"] * self.dt}
+        wave_edges = self.wave_edges
+        try:
+            if self.wave_error is not None:
+                raise self.wave_error
+            hf = channel.HeightField(x=0.5 * (wave_edges[:-1] + wave_edges[1:]),
+                                     t=np.asarray(self.frame_times, dtype=float),
+                                     H=np.array(self.H_rows).reshape(nf, wave_edges.size - 1))
+            dH = channel.delta_H(hf.H)
+            ws = channel.wave_speeds(dH, hf.x, hf.t)
+            waves = {"x_m": hf.x, "t_s": hf.t, "delta_H_m": dH}
+            # The slant stack sees speeds up to the span crossed in 8 frames; a surface speed
+            # above that (the grains' own, ≈ V_surface) cannot be measured from this dump.
+            fastest = (x_hi - x_lo) / (wave_rec["dump_dt_s"] * 8)
+            wave_rec.update(v_surf_m_per_s=ws.v_surf, v_up_m_per_s=ws.v_up,
+                            semblance_surf=ws.semblance_surf, semblance_up=ws.semblance_up,
+                            fastest_resolvable_m_per_s=fastest,
+                            v_surf_resolved=bool(fastest > 1.2 * float(np.nanmax(ax.v_surf))),
+                            v_surf_coherent=bool(ws.semblance_surf >= WAVE_MIN_SEMBLANCE),
+                            v_up_coherent=bool(ws.semblance_up >= WAVE_MIN_SEMBLANCE),
+                            min_semblance=WAVE_MIN_SEMBLANCE)
+        except ValueError as exc:
+            wave_rec["skipped"] = str(exc)
+
+        q_out_w = float(rates.Q_out[in_w].mean())
+        record = {
+            **self.provenance(),
+            "inflow": {"Q_requested": q_req, "Q_achieved": q_in, "Q_achieved_rel": q_in / q_req,
+                       "Q_out_steady": q_out_w, "Q_out_over_Q_in": q_out_w / q_in,
+                       "n_inserted": int(n_in[-1]), "n_out": int(n_out[-1])},
+            "front_at_outlet_s": self.t_front,
+            "steady_window": {"t_start_s": t0, "t_end_s": t1, "frames": nf, "criterion": self.criterion},
+            "N_steady": float(n_channel[in_w].mean()),
+            "uniform_region_d": [x_lo / d, x_hi / d],
+            "phi": {**{k: phis[k] for k in ("phi1", "phi2", "phi3", "spread")},
+                    "from_surface": angle.phi, "from_surface_err": angle.phi_err,
+                    "v_min_m_per_s": phis["v_min"], "n_grains": phis["n_grains"]},
+            "flowing_layer": {
+                "x_d": (ax.x_centres / d).tolist(), "H_d": (ax.H / d).tolist(), "h_d": (ax.h / d).tolist(),
+                "v_surface_m_per_s": ax.v_surf.tolist(), "h_mean_d": h_mean / d, "h_over_W": h_mean / W,
+                "h_max_rel_dev": channel.max_relative_deviation(ax.h),
+                "v_surface_max_rel_dev": channel.max_relative_deviation(ax.v_surf),
+                "method": "h: tangent to V_x(y) extended to V_x = 0 (§5.1.2), in windows along x",
+            },
+            "heap": {
+                "nu_heap": nu_heap, "N_flowing": n_flow,
+                "bcre_fit": None if bcre is None else {
+                    "A_inf_m2": bcre.A_inf, "A_inf_err_m2": bcre.A_inf_err, "tau_s": bcre.tau,
+                    "tau_err_s": bcre.tau_err, "gamma_per_s": bcre.gamma, "gamma_err_per_s": bcre.gamma_err,
+                    "t0_s": bcre.t0, "residual_rms_m2": bcre.residual_rms,
+                    "residual_rms_rel": bcre.residual_rms / bcre.A_inf, "n": bcre.n,
+                    "phi_bcre": phi_bcre,
+                    "model": "A_t = A_inf (1 - exp(-(t - t0)/tau)), A_t = (N - N_flow) V_grain/(nu W) (§5.3)"},
+            },
+            "waves": wave_rec,
+            "units": {"angles": "deg", "Q": "grains/s", "lengths": "d unless the key says otherwise"},
+        }
+        series = {"time_s": t, "N_channel": n_channel, "n_out": n_out, "n_in": n_in, "A_m2": area,
+                  "Q_in": rates.Q_in, "Q_out": rates.Q_out, "Q_ssh": rates.Q_ssh}
+        if bcre is not None:
+            series["A_fit_m2"] = channel.bcre_model(t, bcre.A_inf, bcre.tau, bcre.t0)
+        along = {"x_m": ax.x_centres, "H_m": ax.H, "h_m": ax.h, "y_base_m": ax.y_base,
+                 "v_surface_m_per_s": ax.v_surf, "count": ax.count}
+        surface = {"x_m": surf.x_centres, "H_m": surf.H}
+        return OpenAnalysis(record=record, series=Table(series, SERIES_UNITS),
+                            along_x=Table(along, {"count": "grains, summed over the frames"}),
+                            surface=Table(surface), waves=Table(waves))
 
 
 def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = None,
                 steady_tol: float | None = None) -> OpenAnalysis:
-    """Analyse a finished ``ssh-open`` run (see the module docstring).
+    """Analyse a finished ``ssh-open`` run (:class:`SSHOpen`, the module docstring).
 
     ``window``: the steady window [t0, t1] in s (default: found on N(t)); ``steady_tol``: the
     plateau test's relative tolerance (default the run's ``steady_tol``, else 5 %).
     """
-    run_dir = Path(run_dir)
-    rec, run = load_finished_run(run_dir, "ssh-open")
-    v, dv = rec["values"], rec["derived"]
-    d, L, W, dt, theta, q_req = v["d"], v["L"], v["W"], dv["dt"], v["theta"], v["Q"]
-    if steady_tol is None:
-        steady_tol = v.get("steady_tol", STEADY_REL_TOL)
-
-    # Time series: inflow, outflow, grains in the channel.
-    s = read_series(run_dir, dt)
-    t, n_channel = s.time, s["n_channel"]
-    n_in = np.maximum(s["n_in"], 0)  # inserted so far (the step-0 sample of an empty channel: 0)
-    n_out = n_in - n_channel  # left through the outlet (the runner checked that no other way)
-    t_stop = min(v.get("t_inflow", math.inf), float(t[-1]))
-    q_in = inflow_rate(t, n_in, t_stop)
-    rates = channel.net_inflow(t, n_in, n_out)
-    reached = np.flatnonzero(n_out > 0)
-    if reached.size == 0:
-        raise AnalysisError(f"{run_dir}: no grain reached the outlet in {t[-1]:.3g} s; run longer")
-    t_front = float(t[reached[0]])
-    inflow = t <= t_stop * (1 + 1e-9)
-    if window is None:
-        w = steady.steady_window(t[inflow], n_channel[inflow], rel_tol=steady_tol)
-        if w is None:
-            raise AnalysisError(
-                f"{run_dir}: no steady state: N(t) has no plateau within {steady_tol:.0%} while "
-                "the inflow runs (run longer, loosen --steady-tol, or give --window T0:T1)")
-        t0, t1, criterion = w.t_start, w.t_end, w.criterion
-    else:
-        t0, t1 = window
-        criterion = f"given by the user: t in [{t0}, {t1}] s"
-    in_w = (t >= t0) & (t <= t1)
-
-    frames = [f for f in iter_frames(run_dir / rec["run"]["dump_file"]) if t0 <= f.timestep * dt <= t1]
-    if len(frames) < 3:
-        raise AnalysisError(f"{run_dir}: only {len(frames)} dump frames in the steady window "
-                            f"[{t0:.3g}, {t1:.3g}] s; dump more often (dump_dt)")
-    x_lo, x_hi = _uniform_region(v, d)
-    cat = {k: np.concatenate([f[k] for f in frames]) for k in ("x", "y", "z", "vx", "vy", "radius")}
-    uni = (cat["x"] >= x_lo) & (cat["x"] < x_hi)
-    sub = {k: a[uni] for k, a in cat.items()}
-
-    # Free-surface angle: velocities (§5.2.1) and the surface's slope.
-    phis = channel.phi_estimators(sub["x"], sub["y"], sub["vx"], sub["vy"], d=d, theta=theta, z=sub["z"])
-    n_bins = max(3, int((x_hi - x_lo) / (2 * d)))
-    surf_edges = np.linspace(x_lo, x_hi, n_bins + 1)
-    surf = channel.free_surface_profile(sub["x"], sub["y"], d=d, bins=surf_edges, radius=sub["radius"],
-                                        min_count=10 * len(frames))
-    ok = np.isfinite(surf.H)
-    angle = channel.phi_from_surface(surf.x_centres[ok], surf.H[ok], theta)
-
-    # The flowing layer along x: uniformity.
-    win_edges = np.linspace(x_lo, x_hi, N_WINDOWS + 1)
-    try:
-        ax = channel.profiles_along_x(sub["x"], sub["y"], sub["vx"], d=d, x_edges=win_edges,
-                                      radius=sub["radius"])
-    except ValueError as exc:
-        raise AnalysisError(f"{run_dir}: the flowing layer along x: {exc}") from None
-    h_mean = float(np.nanmean(ax.h))
-
-    # Heap growth (§5.3): A_t from N(t), the grains of the flowing layer and the jet removed.
-    speeds = np.hypot(cat["vx"], cat["vy"])
-    n_flow = float(np.sum(speeds >= phis["v_min"]) / len(frames))
-    nu_heap = _heap_packing(frames, d, W, x_lo, x_hi, float(np.nanmin(ax.y_base)))
-    area = channel.heap_area_from_counts(n_channel, n_flowing=n_flow, d=d, nu=nu_heap, W=W)
-    # Fitted from the first sample where the heap exists (N above the flowing layer's
-    # count), with t0 free: before it the channel is still filling with flowing grains.
-    started = np.flatnonzero(inflow & (area > 0))
-    grow = inflow & (t >= (t[started[0]] if started.size else math.inf))
-    bcre = None
-    try:
-        bcre = channel.fit_bcre(t[grow], area[grow], t0=None)
-    except (RuntimeError, ValueError):
-        pass
-    phi_bcre = (float(channel.heap_angle_from_area(bcre.A_inf, L, theta)) if bcre else None)
-
-    # Traffic waves (§5.3.6) over the steady frames, across the uniform region.
-    waves: dict[str, np.ndarray] = {}
-    wave_rec: dict[str, Any] = {"frames": len(frames), "dump_dt_s": rec["run"]["dump_every"] * dt}
-    wave_edges = np.arange(x_lo, x_hi + 0.5 * WAVE_BIN_D * d, WAVE_BIN_D * d)
-    try:
-        hf = channel.surface_height_field([f.timestep * dt for f in frames], [f["x"] for f in frames],
-                                          [f["y"] for f in frames], d=d, x_edges=wave_edges,
-                                          min_count=5)
-        dH = channel.delta_H(hf.H)
-        ws = channel.wave_speeds(dH, hf.x, hf.t)
-        waves = {"x_m": hf.x, "t_s": hf.t, "delta_H_m": dH}
-        # The slant stack sees speeds up to the span crossed in 8 frames; a surface speed
-        # above that (the grains' own, ≈ V_surface) cannot be measured from this dump.
-        fastest = (x_hi - x_lo) / (wave_rec["dump_dt_s"] * 8)
-        wave_rec.update(v_surf_m_per_s=ws.v_surf, v_up_m_per_s=ws.v_up,
-                        semblance_surf=ws.semblance_surf, semblance_up=ws.semblance_up,
-                        fastest_resolvable_m_per_s=fastest,
-                        v_surf_resolved=bool(fastest > 1.2 * float(np.nanmax(ax.v_surf))),
-                        v_surf_coherent=bool(ws.semblance_surf >= WAVE_MIN_SEMBLANCE),
-                        v_up_coherent=bool(ws.semblance_up >= WAVE_MIN_SEMBLANCE),
-                        min_semblance=WAVE_MIN_SEMBLANCE)
-    except ValueError as exc:
-        wave_rec["skipped"] = str(exc)
-
-    q_out_w = float(rates.Q_out[in_w].mean())
-    record = {
-        **provenance(rec, run),
-        "inflow": {"Q_requested": q_req, "Q_achieved": q_in, "Q_achieved_rel": q_in / q_req,
-                   "Q_out_steady": q_out_w, "Q_out_over_Q_in": q_out_w / q_in,
-                   "n_inserted": int(n_in[-1]), "n_out": int(n_out[-1])},
-        "front_at_outlet_s": t_front,
-        "steady_window": {"t_start_s": t0, "t_end_s": t1, "frames": len(frames), "criterion": criterion},
-        "N_steady": float(n_channel[in_w].mean()),
-        "uniform_region_d": [x_lo / d, x_hi / d],
-        "phi": {**{k: phis[k] for k in ("phi1", "phi2", "phi3", "spread")},
-                "from_surface": angle.phi, "from_surface_err": angle.phi_err,
-                "v_min_m_per_s": phis["v_min"], "n_grains": phis["n_grains"]},
-        "flowing_layer": {
-            "x_d": (ax.x_centres / d).tolist(), "H_d": (ax.H / d).tolist(), "h_d": (ax.h / d).tolist(),
-            "v_surface_m_per_s": ax.v_surf.tolist(), "h_mean_d": h_mean / d, "h_over_W": h_mean / W,
-            "h_max_rel_dev": channel.max_relative_deviation(ax.h),
-            "v_surface_max_rel_dev": channel.max_relative_deviation(ax.v_surf),
-            "method": "h: tangent to V_x(y) extended to V_x = 0 (§5.1.2), in windows along x",
-        },
-        "heap": {
-            "nu_heap": nu_heap, "N_flowing": n_flow,
-            "bcre_fit": None if bcre is None else {
-                "A_inf_m2": bcre.A_inf, "A_inf_err_m2": bcre.A_inf_err, "tau_s": bcre.tau,
-                "tau_err_s": bcre.tau_err, "gamma_per_s": bcre.gamma, "gamma_err_per_s": bcre.gamma_err,
-                "t0_s": bcre.t0, "residual_rms_m2": bcre.residual_rms,
-                "residual_rms_rel": bcre.residual_rms / bcre.A_inf, "n": bcre.n,
-                "phi_bcre": phi_bcre,
-                "model": "A_t = A_inf (1 - exp(-(t - t0)/tau)), A_t = (N - N_flow) V_grain/(nu W) (§5.3)"},
-        },
-        "waves": wave_rec,
-        "units": {"angles": "deg", "Q": "grains/s", "lengths": "d unless the key says otherwise"},
-    }
-    series = {"time_s": t, "N_channel": n_channel, "n_out": n_out, "n_in": n_in, "A_m2": area,
-              "Q_in": rates.Q_in, "Q_out": rates.Q_out, "Q_ssh": rates.Q_ssh}
-    if bcre is not None:
-        series["A_fit_m2"] = channel.bcre_model(t, bcre.A_inf, bcre.tau, bcre.t0)
-    along = {"x_m": ax.x_centres, "H_m": ax.H, "h_m": ax.h, "y_base_m": ax.y_base,
-             "v_surface_m_per_s": ax.v_surf, "count": ax.count}
-    surface = {"x_m": surf.x_centres, "H_m": surf.H}
-    return OpenAnalysis(record=record, series=series, along_x=along, surface=surface, waves=waves)
+    return SSHOpen(run_dir, window=window, steady_tol=steady_tol).run().results
 
 
 def write_analysis(a: OpenAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """Write analysis/analysis.json, series.csv, along_x.csv, surface.csv and the figures."""
-    from . import plots_channel
-
-    tables = {"series.csv": a.series, "along_x.csv": a.along_x, "surface.csv": a.surface}
-    return write_outputs(run_dir, a.record, tables,
-                         (lambda out: plots_channel.open_run_figures(a, out)) if plots else None)
+    return a.write(run_dir, plots=plots)
 
 
 def summary(a: OpenAnalysis) -> str:
     """A few lines for the terminal."""
-    r = a.record
-    i, p, fl, w = r["inflow"], r["phi"], r["flowing_layer"], r["steady_window"]
-    fit = r["heap"]["bcre_fit"]
-    lines = [
-        f"inflow Q = {i['Q_achieved']:.4g} grains/s ({100 * i['Q_achieved_rel']:.1f} % of the requested "
-        f"{i['Q_requested']:.4g}); front at the outlet at {r['front_at_outlet_s']:.3g} s",
-        f"steady window t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s ({w['frames']} frames), "
-        f"N = {r['N_steady']:.0f} grains in the channel, Q_out/Q_in = {i['Q_out_over_Q_in']:.3f}",
-        f"phi1 = {p['phi1']:.2f}, phi2 = {p['phi2']:.2f}, phi3 = {p['phi3']:.2f} deg (spread "
-        f"{p['spread']:.2f}); from the surface {p['from_surface']:.2f} ± {p['from_surface_err']:.2f} deg "
-        f"(theta = {r['parameters']['theta']:g})",
-        f"h = {fl['h_mean_d']:.2f} d (h/W = {fl['h_over_W']:.3f}), along x within "
-        f"{100 * fl['h_max_rel_dev']:.0f} % (h) and {100 * fl['v_surface_max_rel_dev']:.0f} % (V_surface)",
-    ]
-    if fit:
-        lines.append(f"heap: A_inf = {fit['A_inf_m2'] / r['parameters']['d'] ** 2:.4g} d^2, tau = "
-                     f"{fit['tau_s']:.3g} ± {fit['tau_err_s']:.2g} s, gamma = {fit['gamma_per_s']:.3g} /s, "
-                     f"rms residual {100 * fit['residual_rms_rel']:.1f} % of A_inf; BCRE angle "
-                     f"{fit['phi_bcre']:.2f} deg")
-    return "\n  ".join(lines)
+    return a.summary()
+
+
+def campaign_row(run_dir: str | Path) -> dict[str, float]:
+    """The run's row of ``granflow collect``'s table (:meth:`OpenAnalysis.row`), from its
+    analysis record (analysing the run, figures included, when there is none)."""
+    return OpenAnalysis.row(saved_or_new_record(run_dir, analyze_run))
+
+
+def campaign_fit(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over open-channel runs: φ∞ vs Q for each W (Figs. 5.10, 5.19), the exchange rate γ
+    against h (§5.3.5: γ ∝ h, slope independent of W) and the SSH equation on (tan φ1, h/W)."""
+    by_w: dict[float, list[tuple[float, float]]] = {}
+    for r in rows:
+        by_w.setdefault(round(float(r["W_d"]), 6), []).append((float(r["Q_achieved"]), float(r["phi1"])))
+    out: dict[str, Any] = {"phi_vs_Q": {f"W={w:g}d": sorted(pts) for w, pts in sorted(by_w.items())}}
+    grow = [r for r in rows if np.isfinite(float(r["gamma_per_s"]))]
+    if len(grow) >= 2:
+        g = channel.gamma_vs_h([float(r["gamma_per_s"]) for r in grow],
+                               [float(r["h_d"]) for r in grow])
+        out["gamma_vs_h"] = {"slope_per_s_per_d": g.slope, "slope_err": g.slope_err, "n": g.n}
+    if len(rows) >= 3:
+        f = fits.fit_ssh_equation([float(r["tan_phi"]) for r in rows], [float(r["h_over_W"]) for r in rows])
+        out["ssh_equation"] = {"mu_i": f.mu_i, "mu_i_err": f.mu_i_err, "mu_w": f.mu_w,
+                               "mu_w_err": f.mu_w_err, "r2": f.r2, "n": f.n}
+    return out

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from granflow.postproc import supported as S
+from granflow.postproc import supported_periodic as S
 
 D = 0.004
 G = 9.81

@@ -20,8 +20,10 @@ Pure functions (numpy in, numbers / arrays / frozen dataclasses out):
 * :func:`hexatic_order` — Ψ6 = (1/Z) Σ_j exp(6iθ_j) per grain over the neighbours closer
   than 1.1 (R_i + R_j) (§4.2.4's "d + 10 %", per pair for polydisperse discs).
 
-:func:`analyze_run` reads a finished ``supported-periodic`` run and assembles the record;
-:func:`write_analysis` writes ``analysis/analysis.json``, CSVs and figures atomically.
+:func:`analyze_run` (:class:`SupportedPeriodic`, on :class:`base.RunAnalysis`: the dump
+streamed twice, never held) reads a finished ``supported-periodic`` run and returns a
+:class:`SupportedAnalysis`; :func:`write_analysis` writes ``analysis/analysis.json``, CSVs
+and figures atomically.
 """
 
 from __future__ import annotations
@@ -36,10 +38,10 @@ from scipy.integrate import cumulative_trapezoid
 from scipy.spatial import cKDTree
 
 from . import profiles
-from .dump import iter_frames
-from .series import read_series
+from .base import AnalysisResult, RunAnalysis, Table
 from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
-from .errors import AnalysisError, load_finished_run, provenance, write_outputs
+from .errors import AnalysisError
+from .series import read_series
 
 __all__ = [
     "NU_C", "DENSE_NU", "STRIP_D", "H_DENSE_D", "PLUG_MIN_D", "PSI6_CUTOFF",
@@ -47,7 +49,8 @@ __all__ = [
     "travelled_distance", "SlidingSeries", "sliding_series",
     "LineFit", "linear_fit", "BlockFit", "sliding_block_fit",
     "Window", "supported_window", "landing_time", "hexatic_order",
-    "SupportedAnalysis", "analyze_run", "write_analysis", "AnalysisError",
+    "SupportedAnalysis", "SupportedPeriodic", "analyze_run", "write_analysis", "summary",
+    "campaign_row", "AnalysisError",
 ]
 
 #: Packing fraction marking the top of the basal layer (thesis §7.2.3; 0.70, 0.65 similar).
@@ -475,14 +478,73 @@ def hexatic_order(x, y, radius, L: float | None = None, *, cutoff: float = PSI6_
 # one run
 # --------------------------------------------------------------------------------------
 
+#: Regime codes of frames.csv (and of the campaign row).
+REGIME_CODES = {"dense": 0, "supported": 1, "gaseous": 2}
+PROFILE_UNITS = {"count_per_frame": "grains", "nu": "", "V_x": "m/s", "V_y": "m/s",
+                 "omega_z": "rad/s", "T_x": "m²/s²", "T_y": "m²/s²", "psi6": ""}
+FRAME_UNITS = {"regime": "0 dense, 1 supported, 2 gaseous", "nu_plug": ""}
+SERIES_UNITS = {"Ec_over_mgd": "m g d per grain", "Erot_over_mgd": "m g d per grain"}
 
-@dataclass
-class SupportedAnalysis:
-    record: dict[str, Any]
-    series: dict[str, np.ndarray]
-    frames: dict[str, np.ndarray]
-    profiles: dict[str, np.ndarray]
-    nu_maps: dict[str, np.ndarray] = field(default_factory=dict)
+
+@dataclass(frozen=True, eq=False)
+class SupportedAnalysis(AnalysisResult):
+    """One periodic supported-flow run: ``record``, the per-grain ``series`` (V_x, D, E_c
+    against t), ``frames`` (h_c, regime, plug per dump frame), the ``profiles`` across the
+    flow around the middle of the fit window and ``nu_maps`` (ν(y, t), for the figure)."""
+
+    series: Table
+    frames: Table
+    profiles: Table
+    nu_maps: Table = field(default_factory=lambda: Table({}))
+
+    TABLES = {"series.csv": "series", "frames.csv": "frames", "profiles.csv": "profiles"}
+
+    def summary(self) -> str:
+        """A few lines for the command line."""
+        r = self.record
+        lines = [f"regime: {r['regime']} (frames: {r['regime_frame_counts']})"]
+        w = r["supported_window"]
+        if w:
+            star = f", collapse t* = {w['t_star_s']:.3g} s" if w["t_star_s"] is not None else ""
+            lines.append(f"  supported t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s{star}")
+        f = r["fit"]
+        if f:
+            fw = f["window"]
+            lines.append(f"  fit t = {fw['t_start_s']:.3g}..{fw['t_end_s']:.3g} s: mu_eff = "
+                         f"{f['mu_eff']:.3f} ± {f['mu_eff_err']:.3f} (E_c(D)), "
+                         f"{f['mu_from_velocity']:.3f} ± {f['mu_from_velocity_err']:.3f} (V_x(t)); "
+                         f"linear: {f['linear']}")
+        h = r["h_c_in_window_d"]
+        if h:
+            lines.append(f"  h_c = {h['median']:.2f} d (median over {h['frames']} frames)")
+        return "\n".join(lines)
+
+    def figures(self, out_dir: Path) -> list[Path]:
+        from . import plots
+
+        return plots.supported_figures(self, out_dir)
+
+    @classmethod
+    def row(cls, record: dict[str, Any]) -> dict[str, float]:
+        """Regime (code of :data:`REGIME_CODES`), μ_eff by both estimators, the supported
+        stretch and h_c in it, the collapse t*, the final V_x; NaN where not measured."""
+        f = record.get("fit") or {}
+        w = record.get("supported_window") or {}
+        hc = record.get("h_c_in_window_d") or {}
+        return {"regime_code": float(REGIME_CODES[record["regime"]]),
+                "mu_eff": _num(f.get("mu_eff")), "mu_eff_err": _num(f.get("mu_eff_err")),
+                "mu_from_velocity": _num(f.get("mu_from_velocity")),
+                "mu_from_velocity_err": _num(f.get("mu_from_velocity_err")),
+                "fit_linear": _num(f.get("linear")),
+                "supported_t_start_s": _num(w.get("t_start_s")), "supported_t_end_s": _num(w.get("t_end_s")),
+                "t_star_s": _num(w.get("t_star_s")), "h_c_median_d": _num(hc.get("median")),
+                "landing_time_s": _num(record["landing_time_s"]),
+                "V_x_final_m_per_s": _num(record["final"]["V_x_m_per_s"])}
+
+
+def _num(x: Any) -> float:
+    """A record value as a table cell: None -> NaN, bool -> 0/1."""
+    return math.nan if x is None else float(x)
 
 
 def _fit_record(f: BlockFit, d: float, m: float, g: float) -> dict[str, Any]:
@@ -509,175 +571,248 @@ def _fit_record(f: BlockFit, d: float, m: float, g: float) -> dict[str, Any]:
     }
 
 
+class SupportedPeriodic(RunAnalysis):
+    """A finished ``supported-periodic`` run, streamed twice.
+
+    Pass 1, every frame: its ν profile on ``strip_d`` d strips (the strips grow with the
+    highest grain seen: their top is known only after the last frame; each frame's row is
+    padded with the empty strips above it), its time and the highest centre. Between the
+    passes: each frame's h_c and regime (:func:`classify_profile`, ν_c from the run's
+    ``nu_c`` unless given), the run's regime — the most frequent one among the frames
+    after the start lattice has collapsed (from the first frame with any strip at ν ≥ ν_c
+    on; all frames if none has) — and the fit: when the run is supported, the fit window
+    is the longest supported stretch (:func:`supported_window`) with its first ``trim``
+    fraction dropped (the basal layer is still building up there) and not before the
+    start lattice has landed (:func:`landing_time`); ``window`` (t0, t1) replaces it when
+    given (any regime). A dense or gaseous run gets no automatic fit.
+    Pass 2, the ``profile_frames`` dump frames nearest the middle of that window (the
+    whole run's last frames when nothing is supported): the profiles V_x, ν, T_x, |Ψ6|
+    across the flow. T_x subtracts each frame's mean-field V_x(y) (the window-averaged
+    profile shifted by that frame's mean velocity change), so the plug's deceleration
+    does not count as agitation; those frames' y, V_x, V_y are kept for it (at most
+    ``profile_frames`` frames, whatever the run's length).
+    """
+
+    experiment = "supported-periodic"
+    passes = 2
+
+    def __init__(self, run_dir: str | Path, *, window: tuple[float, float] | None = None,
+                 nu_c: float | None = None, h_dense_d: float = H_DENSE_D,
+                 plug_min_d: float = PLUG_MIN_D, strip_d: float = STRIP_D,
+                 trim: float = 0.1, profile_frames: int = 11) -> None:
+        super().__init__(run_dir)
+        v, dv = self.values, self.derived
+        self.d, self.L, self.m, self.g = v["d"], v["L"], dv["m"], v.get("g", 9.81)
+        self.nu_c = float(v.get("nu_c", NU_C) if nu_c is None else nu_c)
+        self.user_window = window
+        self.h_dense_d, self.plug_min_d, self.strip_d = h_dense_d, plug_min_d, strip_d
+        self.trim, self.profile_frames = trim, profile_frames
+
+    def _prepare(self) -> None:
+        self.top = -math.inf
+        self.edges = np.zeros(0)
+        self.times: list[float] = []
+        self.nu_rows: list[np.ndarray] = []
+        self.n = 0
+
+    def _single_frame(self, f) -> None:
+        if self.pass_index == 0:
+            self._profile_of(f)
+        elif self.n_frames in self.pick_set:
+            self._profile_frame(f)
+            if self.n_frames == self.pick[-1]:
+                self.stop_pass()
+
+    def _profile_of(self, f) -> None:
+        """Pass 1: this frame's ν(y) on strips from y = 0 to above the highest grain so far."""
+        d = self.d
+        if self.n_frames == 0:
+            self.n = int(f.natoms)
+        top = float(f["y"].max())
+        if top > self.top:
+            self.top = top
+            edges = profiles.growing_edges(0.0, top + (self.strip_d + 1.0) * d, self.strip_d * d)
+            if edges.size > self.edges.size:
+                self.edges = edges
+        self.times.append(f.timestep * self.dt)
+        self.nu_rows.append(strip_packing(f["y"], f["radius"], self.L, self.edges))
+
+    def _end_pass(self) -> None:
+        if self.pass_index == 0:
+            self.require_frames(5, "{run_dir}: {n} dump frames; the analysis needs a time series")
+            self._classify()
+        else:
+            self._finish_profiles()
+
+    def _classify(self) -> None:
+        """Between the passes: regimes per frame, the run's regime, the fit, the frames of pass 2."""
+        d, nu_c, m, g = self.d, self.nu_c, self.m, self.g
+        edges = self.edges
+        self.yc = yc = 0.5 * (edges[1:] + edges[:-1])
+        self.ft = ft = np.array(self.times)
+        self.nu_map = nu_map = np.array([profiles.pad_slabs(row, yc.size) for row in self.nu_rows])
+        del self.nu_rows
+        self.regimes = regimes = [classify_profile(yc, nu_f, d=d, nu_c=nu_c, h_dense_d=self.h_dense_d,
+                                                   plug_min_d=self.plug_min_d) for nu_f in nu_map]
+        self.names = names = [r.name for r in regimes]
+        self.h_c = np.array([r.h_c for r in regimes])
+        collapsed = np.flatnonzero(np.nanmax(nu_map, axis=1) >= nu_c)
+        self.settled_from = settled_from = int(collapsed[0]) if collapsed.size else 0  # never dense: all frames
+        later = names[settled_from:]
+        self.counts = counts = {k: later.count(k) for k in ("dense", "supported", "gaseous")}
+        self.run_regime = max(counts, key=counts.get)
+
+        s = read_series(self.run_dir, self.dt)
+        self.ser = ser = sliding_series(s.time, s["vxsum"], s["ke"], self.n, s.columns.get("erot"),
+                                        s.columns.get("ysum"))
+        self.sw = sw = supported_window(ft, names)
+        fit = None
+        fit_window = self.user_window
+        self.t_land = t_land = landing_time(ser.t, ser.y_mean)
+        if fit_window is None and sw is not None and self.run_regime == "supported":
+            t0 = max(sw.t_start + self.trim * (sw.t_end - sw.t_start), t_land)
+            if t0 < sw.t_end:
+                fit_window = (t0, sw.t_end)
+        if fit_window is not None:
+            try:
+                fit = sliding_block_fit(ser.t, ser.vx, ser.D, ser.ec, m, g, fit_window)
+            except ValueError as exc:
+                raise AnalysisError(f"{self.run_dir}: fit window {fit_window}: {exc}") from None
+        self.fit, self.fit_window = fit, fit_window
+
+        # Pass 2: the profiles across the flow around the middle of the window.
+        self.t_mid = 0.5 * (fit_window[0] + fit_window[1]) if fit_window is not None else ft[-1]
+        self.pick = np.sort(np.argsort(np.abs(ft - self.t_mid))[:self.profile_frames])
+        self.pick_set = {int(i) for i in self.pick}
+        self.pedges = np.arange(0.0, self.top + 1.5 * d, 0.5 * d)
+        self.acc = profiles.ProfileAccumulator(self.pedges)
+        self.nu_p = np.zeros(self.pedges.size - 1)
+        self.sel: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []  # y, vx, vy, <vx>
+        self.psi_grain: list[np.ndarray] = []
+
+    def _profile_frame(self, f) -> None:
+        """Pass 2, one of the profile frames: means per d/2 strip, Ψ6; keeps y, V_x, V_y."""
+        psi, _ = hexatic_order(f["x"], f["y"], f["radius"], self.L)
+        self.psi_grain.append(np.abs(psi))
+        self.acc.add(f["y"], y=f["y"], vx=f["vx"], vy=f["vy"], wz=f["omegaz"], psi6=np.abs(psi))
+        self.nu_p += strip_packing(f["y"], f["radius"], self.L, self.pedges)
+        self.sel.append((f["y"], f["vx"], f["vy"], float(f["vx"].mean())))
+
+    def _finish_profiles(self) -> None:
+        """T_x, T_y of the profile frames about the mean field of pass 2 (§2.3.2)."""
+        pedges, acc, sel = self.pedges, self.acc, self.sel
+        pc = 0.5 * (pedges[1:] + pedges[:-1])
+        self.nu_p = self.nu_p / len(sel)
+        have = acc.count > 0
+        y_field = acc.mean("y")[have]
+        vx_field = acc.mean("vx")[have]
+        frame_vx = np.array([fv for *_, fv in sel])
+        vbar = float(frame_vx.mean())
+        t_sum, n_sum = np.zeros(pc.size), np.zeros(pc.size)
+        ty_sum = np.zeros(pc.size)
+        vy_field = acc.mean("vy")[have]
+        for (y, vx, vy, _), fv in zip(sel, frame_vx):
+            tx, nx_ = profiles.granular_temperature(y, vx - (fv - vbar), pedges, y_field, vx_field)
+            ty, _ = profiles.granular_temperature(y, vy, pedges, y_field, vy_field)
+            t_sum += np.nan_to_num(tx) * nx_
+            ty_sum += np.nan_to_num(ty) * nx_
+            n_sum += nx_
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.T_x = np.where(n_sum > 0, t_sum / n_sum, np.nan)
+            self.T_y = np.where(n_sum > 0, ty_sum / n_sum, np.nan)
+        self.pc = pc
+
+    def _conclude(self) -> SupportedAnalysis:
+        d, L, m, g, v, nu_c = self.d, self.L, self.m, self.g, self.values, self.nu_c
+        h_dense_d, plug_min_d, strip_d = self.h_dense_d, self.plug_min_d, self.strip_d
+        ft, names, regimes, h_c, yc = self.ft, self.names, self.regimes, self.h_c, self.yc
+        ser, sw, fit, fit_window, t_land = self.ser, self.sw, self.fit, self.fit_window, self.t_land
+        acc, pc, T_x, T_y, pick, sel = self.acc, self.pc, self.T_x, self.T_y, self.pick, self.sel
+        settled_from, counts, t_mid, nu_p = self.settled_from, self.counts, self.t_mid, self.nu_p
+        reg_mid = classify_profile(pc, nu_p, d=d, nu_c=nu_c, h_dense_d=h_dense_d, plug_min_d=plug_min_d)
+        psi_all = np.concatenate(self.psi_grain)
+        y_all = np.concatenate([y for y, *_ in sel])
+        hc_mid = reg_mid.h_c
+        psi_plug = psi_basal = None
+        if math.isfinite(hc_mid):
+            psi_plug = float(psi_all[y_all > hc_mid].mean()) if np.any(y_all > hc_mid) else None
+            psi_basal = float(psi_all[y_all <= hc_mid].mean()) if np.any(y_all <= hc_mid) else None
+
+        in_w = np.zeros(ft.shape, bool) if fit_window is None else (ft >= fit_window[0]) & (ft <= fit_window[1])
+        hc_w = h_c[in_w & np.isfinite(h_c)]
+        v0 = v.get("v0")
+        record: dict[str, Any] = {
+            **self.provenance(),
+            "N": self.n,
+            "L_d": L / d,
+            "regime": self.run_regime,
+            "regime_frame_counts": counts,
+            "landing_time_s": t_land,
+            "regime_criteria": {
+                "nu_c": nu_c, "strip_d": strip_d, "h_dense_d": h_dense_d, "plug_min_d": plug_min_d,
+                "rule": (f"per dump frame, nu(y) on {strip_d:g} d strips from y = 0 (base grain "
+                         f"centres); h_c = lowest height where nu crosses nu_c = {nu_c:g} from below; "
+                         f"gaseous if strips with nu >= nu_c above h_c total < {plug_min_d:g} d; "
+                         f"dense if h_c <= {h_dense_d:g} d; supported otherwise. Run regime: the "
+                         "most frequent frame regime from the first frame with a strip at "
+                         f"nu >= nu_c on (frame {settled_from}, t = "
+                         f"{ft[settled_from] if settled_from < len(ft) else math.nan:.3g} s)"),
+            },
+            "supported_window": None if sw is None else {
+                "t_start_s": sw.t_start, "t_end_s": sw.t_end, "frames": sw.frames,
+                "t_star_s": sw.t_star,
+                "V_star_m_per_s": None if sw.t_star is None else float(np.interp(sw.t_star, ser.t, ser.vx)),
+                "D_star_d": None if sw.t_star is None else float(np.interp(sw.t_star, ser.t, ser.D)) / d,
+            },
+            "fit": None if fit is None else {
+                **_fit_record(fit, d, m, g),
+                "window_rule": ("given by the user" if self.user_window is not None else
+                                f"longest supported stretch of dump frames (gaps of 1 frame "
+                                f"bridged), its first {self.trim:.0%} dropped, and not before the "
+                                f"start lattice has landed (first minimum of <y>(t), "
+                                f"t = {t_land:.3g} s)"),
+            },
+            "h_c_in_window_d": None if hc_w.size == 0 else {
+                "median": float(np.median(hc_w)) / d, "mean": float(hc_w.mean()) / d,
+                "std": float(hc_w.std()) / d, "frames": int(hc_w.size)},
+            "profiles_at": {"t_mid_s": float(t_mid), "frames": len(sel),
+                            "t_range_s": [float(ft[pick[0]]), float(ft[pick[-1]])],
+                            "h_c_d": hc_mid / d if math.isfinite(hc_mid) else None,
+                            "regime": reg_mid.name,
+                            "nu_plug": reg_mid.nu_plug if math.isfinite(reg_mid.nu_plug) else None,
+                            "psi6_plug": psi_plug, "psi6_basal": psi_basal,
+                            "psi6_backend": _psi_backend(),
+                            "V_x_slip_m_per_s": _first_finite(acc.mean("vx")),
+                            "V_x_slip_definition": "V_x of the lowest occupied d/2 strip (y >= 0)",
+                            "T_x_max_m2_per_s2": float(np.nanmax(T_x)) if np.isfinite(T_x).any() else None},
+            "initial": {"V0_m_per_s": v0, "Ec_over_mgd": float(ser.ec[0] / (m * g * d))},
+            "final": {"t_s": float(ser.t[-1]), "V_x_m_per_s": float(ser.vx[-1]),
+                      "D_d": float(ser.D[-1] / d), "regime": names[-1]},
+            "units": {"lengths": "d unless the key says otherwise", "mu": "", "t": "s",
+                      "E_c": "per grain, in m g d where so named"},
+        }
+        series = {"t_s": ser.t, "V_x_m_per_s": ser.vx, "D_d": ser.D / d, "Ec_over_mgd": ser.ec / (m * g * d),
+                  "Erot_over_mgd": ser.erot / (m * g * d), "y_mean_d": ser.y_mean / d}
+        frames_tab = {"t_s": ft, "h_c_d": h_c / d,
+                      "regime": np.array([REGIME_CODES[x] for x in names]),
+                      "plug_d": np.array([r.plug for r in regimes]) / d,
+                      "nu_plug": np.array([r.nu_plug for r in regimes])}
+        prof = {"y_m": pc, "y_d": pc / d, "count_per_frame": acc.count / len(sel), "nu": nu_p,
+                "V_x": acc.mean("vx"), "V_y": acc.mean("vy"), "omega_z": acc.mean("wz"),
+                "T_x": T_x, "T_y": T_y, "psi6": acc.mean("psi6")}
+        return SupportedAnalysis(record=record, series=Table(series, SERIES_UNITS),
+                                 frames=Table(frames_tab, FRAME_UNITS), profiles=Table(prof, PROFILE_UNITS),
+                                 nu_maps=Table({"t_s": ft, "y_d": yc / d, "nu": self.nu_map}, {"nu": ""}))
+
+
 def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = None,
                 nu_c: float | None = None, h_dense_d: float = H_DENSE_D,
                 plug_min_d: float = PLUG_MIN_D, strip_d: float = STRIP_D,
                 trim: float = 0.1, profile_frames: int = 11) -> SupportedAnalysis:
-    """Analyse a finished ``supported-periodic`` run.
-
-    Every dump frame gets a ν profile on ``strip_d`` d strips, its h_c and regime
-    (:func:`classify_profile`, ν_c from the run's ``nu_c`` unless given). The run's regime
-    is the most frequent one among the frames after the start lattice has collapsed
-    (from the first frame with any strip at ν ≥ ν_c on; all frames if none has). When the
-    run is supported, the fit window is the longest supported stretch
-    (:func:`supported_window`) with its first ``trim`` fraction dropped (the basal layer is
-    still building up there) and not before the start lattice has landed
-    (:func:`landing_time`); ``window`` (t0, t1) replaces it when given (any regime). A
-    dense or gaseous run gets no automatic fit. The profiles V_x, ν, T_x, |Ψ6| across the flow average the ``profile_frames`` dump frames
-    nearest the middle of that window (the whole run's last frames when nothing is
-    supported); T_x subtracts each frame's mean-field V_x(y) (the window-averaged profile
-    shifted by that frame's mean velocity change), so the plug's deceleration does not
-    count as agitation.
-    """
-    run_dir = Path(run_dir)
-    rec, run = load_finished_run(run_dir, "supported-periodic")
-    v, dv = rec["values"], rec["derived"]
-    d, L, m, dt, g = v["d"], v["L"], dv["m"], dv["dt"], v.get("g", 9.81)
-    nu_c = float(v.get("nu_c", NU_C) if nu_c is None else nu_c)
-
-    frames = list(iter_frames(run_dir / rec["run"]["dump_file"]))
-    if len(frames) < 5:
-        raise AnalysisError(f"{run_dir}: {len(frames)} dump frames; the analysis needs a time series")
-    n = int(frames[0].natoms)
-    top = max(float(f["y"].max()) for f in frames)
-    edges = np.arange(0.0, top + (strip_d + 1.0) * d, strip_d * d)
-    yc = 0.5 * (edges[1:] + edges[:-1])
-    ft = np.array([f.timestep * dt for f in frames])
-    nu_map = np.array([strip_packing(f["y"], f["radius"], L, edges) for f in frames])
-    regimes = [classify_profile(yc, nu_f, d=d, nu_c=nu_c, h_dense_d=h_dense_d,
-                                plug_min_d=plug_min_d) for nu_f in nu_map]
-    names = [r.name for r in regimes]
-    h_c = np.array([r.h_c for r in regimes])
-    collapsed = np.flatnonzero(np.nanmax(nu_map, axis=1) >= nu_c)
-    settled_from = int(collapsed[0]) if collapsed.size else 0  # never dense: all frames
-    later = names[settled_from:]
-    counts = {k: later.count(k) for k in ("dense", "supported", "gaseous")}
-    run_regime = max(counts, key=counts.get)
-
-    s = read_series(run_dir, dt)
-    ser = sliding_series(s.time, s["vxsum"], s["ke"], n, s.columns.get("erot"), s.columns.get("ysum"))
-    sw = supported_window(ft, names)
-    fit = None
-    fit_window = window
-    t_land = landing_time(ser.t, ser.y_mean)
-    if fit_window is None and sw is not None and run_regime == "supported":
-        t0 = max(sw.t_start + trim * (sw.t_end - sw.t_start), t_land)
-        if t0 < sw.t_end:
-            fit_window = (t0, sw.t_end)
-    if fit_window is not None:
-        try:
-            fit = sliding_block_fit(ser.t, ser.vx, ser.D, ser.ec, m, g, fit_window)
-        except ValueError as exc:
-            raise AnalysisError(f"{run_dir}: fit window {fit_window}: {exc}") from None
-
-    # Profiles across the flow around the middle of the window.
-    if fit_window is not None:
-        t_mid = 0.5 * (fit_window[0] + fit_window[1])
-    else:
-        t_mid = ft[-1]
-    pick = np.sort(np.argsort(np.abs(ft - t_mid))[:profile_frames])
-    sel = [frames[i] for i in pick]
-    pedges = np.arange(0.0, top + 1.5 * d, 0.5 * d)
-    pc = 0.5 * (pedges[1:] + pedges[:-1])
-    acc = profiles.ProfileAccumulator(pedges)
-    nu_p = np.zeros(pc.size)
-    frame_vx = np.array([float(f["vx"].mean()) for f in sel])
-    psi_grain: list[np.ndarray] = []
-    for f in sel:
-        psi, _ = hexatic_order(f["x"], f["y"], f["radius"], L)
-        psi_grain.append(np.abs(psi))
-        acc.add(f["y"], y=f["y"], vx=f["vx"], vy=f["vy"], wz=f["omegaz"], psi6=np.abs(psi))
-        nu_p += strip_packing(f["y"], f["radius"], L, pedges)
-    nu_p /= len(sel)
-    have = acc.count > 0
-    y_field = acc.mean("y")[have]
-    vx_field = acc.mean("vx")[have]
-    vbar = float(frame_vx.mean())
-    t_sum, n_sum = np.zeros(pc.size), np.zeros(pc.size)
-    ty_sum = np.zeros(pc.size)
-    vy_field = acc.mean("vy")[have]
-    for f, fv in zip(sel, frame_vx):
-        tx, nx_ = profiles.granular_temperature(f["y"], f["vx"] - (fv - vbar), pedges, y_field, vx_field)
-        ty, _ = profiles.granular_temperature(f["y"], f["vy"], pedges, y_field, vy_field)
-        t_sum += np.nan_to_num(tx) * nx_
-        ty_sum += np.nan_to_num(ty) * nx_
-        n_sum += nx_
-    with np.errstate(invalid="ignore", divide="ignore"):
-        T_x = np.where(n_sum > 0, t_sum / n_sum, np.nan)
-        T_y = np.where(n_sum > 0, ty_sum / n_sum, np.nan)
-    reg_mid = classify_profile(pc, nu_p, d=d, nu_c=nu_c, h_dense_d=h_dense_d, plug_min_d=plug_min_d)
-    psi_all = np.concatenate(psi_grain)
-    y_all = np.concatenate([f["y"] for f in sel])
-    hc_mid = reg_mid.h_c
-    psi_plug = psi_basal = None
-    if math.isfinite(hc_mid):
-        psi_plug = float(psi_all[y_all > hc_mid].mean()) if np.any(y_all > hc_mid) else None
-        psi_basal = float(psi_all[y_all <= hc_mid].mean()) if np.any(y_all <= hc_mid) else None
-
-    in_w = np.zeros(ft.shape, bool) if fit_window is None else (ft >= fit_window[0]) & (ft <= fit_window[1])
-    hc_w = h_c[in_w & np.isfinite(h_c)]
-    v0 = v.get("v0")
-    record: dict[str, Any] = {
-        **provenance(rec, run),
-        "N": n,
-        "L_d": L / d,
-        "regime": run_regime,
-        "regime_frame_counts": counts,
-        "landing_time_s": t_land,
-        "regime_criteria": {
-            "nu_c": nu_c, "strip_d": strip_d, "h_dense_d": h_dense_d, "plug_min_d": plug_min_d,
-            "rule": (f"per dump frame, nu(y) on {strip_d:g} d strips from y = 0 (base grain "
-                     f"centres); h_c = lowest height where nu crosses nu_c = {nu_c:g} from below; "
-                     f"gaseous if strips with nu >= nu_c above h_c total < {plug_min_d:g} d; "
-                     f"dense if h_c <= {h_dense_d:g} d; supported otherwise. Run regime: the "
-                     "most frequent frame regime from the first frame with a strip at "
-                     f"nu >= nu_c on (frame {settled_from}, t = "
-                     f"{ft[settled_from] if settled_from < len(ft) else math.nan:.3g} s)"),
-        },
-        "supported_window": None if sw is None else {
-            "t_start_s": sw.t_start, "t_end_s": sw.t_end, "frames": sw.frames,
-            "t_star_s": sw.t_star,
-            "V_star_m_per_s": None if sw.t_star is None else float(np.interp(sw.t_star, ser.t, ser.vx)),
-            "D_star_d": None if sw.t_star is None else float(np.interp(sw.t_star, ser.t, ser.D)) / d,
-        },
-        "fit": None if fit is None else {
-            **_fit_record(fit, d, m, g),
-            "window_rule": ("given by the user" if window is not None else
-                            f"longest supported stretch of dump frames (gaps of 1 frame "
-                            f"bridged), its first {trim:.0%} dropped, and not before the "
-                            f"start lattice has landed (first minimum of <y>(t), "
-                            f"t = {t_land:.3g} s)"),
-        },
-        "h_c_in_window_d": None if hc_w.size == 0 else {
-            "median": float(np.median(hc_w)) / d, "mean": float(hc_w.mean()) / d,
-            "std": float(hc_w.std()) / d, "frames": int(hc_w.size)},
-        "profiles_at": {"t_mid_s": float(t_mid), "frames": len(sel),
-                        "t_range_s": [float(ft[pick[0]]), float(ft[pick[-1]])],
-                        "h_c_d": hc_mid / d if math.isfinite(hc_mid) else None,
-                        "regime": reg_mid.name,
-                        "nu_plug": reg_mid.nu_plug if math.isfinite(reg_mid.nu_plug) else None,
-                        "psi6_plug": psi_plug, "psi6_basal": psi_basal,
-                        "psi6_backend": _psi_backend(),
-                        "V_x_slip_m_per_s": _first_finite(acc.mean("vx")),
-                        "V_x_slip_definition": "V_x of the lowest occupied d/2 strip (y >= 0)",
-                        "T_x_max_m2_per_s2": float(np.nanmax(T_x)) if np.isfinite(T_x).any() else None},
-        "initial": {"V0_m_per_s": v0, "Ec_over_mgd": float(ser.ec[0] / (m * g * d))},
-        "final": {"t_s": float(ser.t[-1]), "V_x_m_per_s": float(ser.vx[-1]),
-                  "D_d": float(ser.D[-1] / d), "regime": names[-1]},
-        "units": {"lengths": "d unless the key says otherwise", "mu": "", "t": "s",
-                  "E_c": "per grain, in m g d where so named"},
-    }
-    series = {"t_s": ser.t, "V_x_m_per_s": ser.vx, "D_d": ser.D / d, "Ec_over_mgd": ser.ec / (m * g * d),
-              "Erot_over_mgd": ser.erot / (m * g * d), "y_mean_d": ser.y_mean / d}
-    frames_tab = {"t_s": ft, "h_c_d": h_c / d,
-                  "regime": np.array([{"dense": 0, "supported": 1, "gaseous": 2}[x] for x in names]),
-                  "plug_d": np.array([r.plug for r in regimes]) / d,
-                  "nu_plug": np.array([r.nu_plug for r in regimes])}
-    prof = {"y_m": pc, "y_d": pc / d, "count_per_frame": acc.count / len(sel), "nu": nu_p,
-            "V_x": acc.mean("vx"), "V_y": acc.mean("vy"), "omega_z": acc.mean("wz"),
-            "T_x": T_x, "T_y": T_y, "psi6": acc.mean("psi6")}
-    return SupportedAnalysis(record=record, series=series, frames=frames_tab, profiles=prof,
-                             nu_maps={"t_s": ft, "y_d": yc / d, "nu": nu_map})
+    """Analyse a finished ``supported-periodic`` run (:class:`SupportedPeriodic`)."""
+    return SupportedPeriodic(run_dir, window=window, nu_c=nu_c, h_dense_d=h_dense_d,
+                             plug_min_d=plug_min_d, strip_d=strip_d, trim=trim,
+                             profile_frames=profile_frames).run().results
 
 
 def _first_finite(a: np.ndarray) -> float | None:
@@ -698,29 +833,15 @@ def _psi_backend() -> str:
 def write_analysis(a: SupportedAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:
     """analysis/analysis.json, series.csv, frames.csv (h_c(t), regime), profiles.csv and
     the figures (h_c(t), V_x(t), E_c(D) with the fit, profiles), each written atomically."""
-    from . import plots_2d
-
-    tables = {"series.csv": a.series, "frames.csv": a.frames, "profiles.csv": a.profiles}
-    return write_outputs(run_dir, a.record, tables,
-                         (lambda out: plots_2d.supported_figures(a, out)) if plots else None)
+    return a.write(run_dir, plots=plots)
 
 
 def summary(a: SupportedAnalysis) -> str:
     """A few lines for the command line."""
-    r = a.record
-    lines = [f"regime: {r['regime']} (frames: {r['regime_frame_counts']})"]
-    w = r["supported_window"]
-    if w:
-        star = f", collapse t* = {w['t_star_s']:.3g} s" if w["t_star_s"] is not None else ""
-        lines.append(f"  supported t = {w['t_start_s']:.3g}..{w['t_end_s']:.3g} s{star}")
-    f = r["fit"]
-    if f:
-        fw = f["window"]
-        lines.append(f"  fit t = {fw['t_start_s']:.3g}..{fw['t_end_s']:.3g} s: mu_eff = "
-                     f"{f['mu_eff']:.3f} ± {f['mu_eff_err']:.3f} (E_c(D)), "
-                     f"{f['mu_from_velocity']:.3f} ± {f['mu_from_velocity_err']:.3f} (V_x(t)); "
-                     f"linear: {f['linear']}")
-    h = r["h_c_in_window_d"]
-    if h:
-        lines.append(f"  h_c = {h['median']:.2f} d (median over {h['frames']} frames)")
-    return "\n".join(lines)
+    return a.summary()
+
+
+def campaign_row(run_dir: str | Path) -> dict[str, float]:
+    """The run's row of ``granflow collect``'s table (:meth:`SupportedAnalysis.row`),
+    analysing it afresh."""
+    return analyze_run(run_dir).campaign_row()
