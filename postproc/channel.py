@@ -23,7 +23,11 @@ Contents:
   :func:`heap_angle_from_area`, :func:`gamma_vs_h`, :func:`net_inflow` — heap growth (§5.3);
 * :func:`fit_power_law` — Q_tot ∝ W^α at fixed φ (§5.2.4);
 * :func:`equivalence_ratio` — Q_per/Q_open (§5.2.3, 9400/9000 at W = 5d, φ = 59°);
-* :func:`surface_height_field`, :func:`delta_H`, :func:`wave_speeds` — traffic waves (§5.3.6).
+* :func:`surface_height_field`, :func:`delta_H`, :func:`wave_speeds` — traffic waves (§5.3.6);
+* streaming variants, bit for bit equal to the functions on the frames concatenated, in
+  memory flat in the number of frames: :class:`StreamingPhi`, :class:`StreamingSurfaceProfile`,
+  :class:`StreamingAlongX`, and their pieces :class:`ExactPercentile` (:func:`exact_percentile`)
+  and :class:`PairwiseSum` (numpy's summation order).
 """
 
 from __future__ import annotations
@@ -66,6 +70,12 @@ __all__ = [
     "delta_H",
     "WaveSpeeds",
     "wave_speeds",
+    "PairwiseSum",
+    "ExactPercentile",
+    "exact_percentile",
+    "StreamingPhi",
+    "StreamingSurfaceProfile",
+    "StreamingAlongX",
 ]
 
 # phi_estimators: default threshold of a "flowing" grain, as a fraction of the 99th
@@ -707,3 +717,535 @@ def wave_speeds(dH, x, t, *, v_max: float | None = None, v_min: float | None = N
     v_surf, s_surf, w_surf = best(+1)
     return WaveSpeeds(v_surf=v_surf, v_up=v_up, semblance_surf=s_surf, semblance_up=s_up,
                       v_surf_width=w_surf, v_up_width=w_up, speeds=speeds, semblance=S)
+
+
+# --------------------------------------------------------------------------------------
+# streaming variants: the same numbers from frames fed one at a time, in bounded memory
+# --------------------------------------------------------------------------------------
+#
+# Each streaming class equals its whole-array function above BIT FOR BIT on the frames'
+# grains concatenated in feeding order, holding per-bin/per-cell accumulators only (not
+# the grains). To match numpy's rounding they reproduce its summation orders: bincount's
+# (and np.add.at's) sequential per-slab sums, packing_fraction_profile's chunked sums,
+# and np.add.reduce's pairwise tree (:class:`PairwiseSum`, which needs the count first:
+# hence the extra passes). Protocol: ``passes``; for p in range(passes): ``add(p, ...)``
+# for every frame, then ``end_pass(p)``; then ``result()``.
+
+_PW_BLOCK = 128  # numpy's PW_BLOCKSIZE (pairwise summation leaves)
+
+
+def _pairwise_leaf(a: np.ndarray) -> float:
+    """numpy's pairwise_sum on a leaf of ≤ 128 values (8 lanes, then the rest in order)."""
+    n = a.size
+    if n < 8:
+        res = 0.0
+        for v in a.tolist():
+            res += v
+        return res
+    r = a[:8].copy()
+    m = n - n % 8
+    for i in range(8, m, 8):
+        r += a[i:i + 8]
+    res = float(((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7])))
+    for v in a[m:].tolist():
+        res += v
+    return res
+
+
+def _pairwise_tree(n: int):
+    """Generator: asks (yields) for the sizes of numpy's pairwise leaves in order, receives
+    each leaf's values, returns the sum combined as numpy's recursion does."""
+    if n <= _PW_BLOCK:
+        a = yield n
+        return _pairwise_leaf(a)
+    n2 = n // 2
+    n2 -= n2 % 8
+    left = yield from _pairwise_tree(n2)
+    right = yield from _pairwise_tree(n - n2)
+    return left + right
+
+
+class PairwiseSum:
+    """``np.add.reduce`` (hence ``np.sum``, ``np.mean``'s sum) of ``n`` float64 values fed in
+    order, in pieces, bit for bit: numpy sums a contiguous array by a pairwise tree fixed by
+    n, so n must be known before the first value (count in an earlier pass). Memory: one
+    leaf (≤ 128 values) plus the piece being fed."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.fed = int(n), 0
+        self._buf = np.zeros(0)
+        self._sum: float | None = 0.0 if self.n == 0 else None
+        if self.n:
+            self._gen = _pairwise_tree(self.n)
+            self._need = next(self._gen)
+
+    def add(self, values) -> None:
+        v = np.asarray(values, dtype=float).ravel()
+        self.fed += v.size
+        if self.fed > self.n:
+            raise ValueError(f"PairwiseSum: {self.fed} values fed, more than n = {self.n}")
+        buf = np.concatenate([self._buf, v]) if self._buf.size else v
+        at = 0
+        while self._sum is None and buf.size - at >= self._need:
+            leaf = buf[at:at + self._need]
+            at += self._need
+            try:
+                self._need = self._gen.send(leaf)
+            except StopIteration as stop:
+                self._sum = float(stop.value)
+        self._buf = buf[at:].copy()
+
+    @property
+    def value(self) -> float:
+        if self._sum is None:
+            raise ValueError(f"PairwiseSum: {self.fed} of {self.n} values fed")
+        return self._sum
+
+    def mean(self) -> np.float64:
+        """np.mean's value: the sum divided by n (NaN for n = 0, as np.mean warns)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.float64(self.value) / self.n if self.n else np.float64(np.nan)
+
+
+def _order_keys(v: np.ndarray) -> np.ndarray:
+    """uint64 keys in the order of the float64 values (no NaN): sign flipped for ≥ 0,
+    all bits flipped for < 0."""
+    b = np.ascontiguousarray(v, dtype=np.float64).view(np.uint64)
+    neg = (b >> np.uint64(63)).astype(bool)
+    return np.where(neg, ~b, b | np.uint64(1 << 63))
+
+
+class ExactPercentile:
+    """``np.percentile(values, q)`` (method "linear") of values streamed in three passes,
+    bit for bit, in bounded memory.
+
+    The float64 values are mapped to integers in the same order (their bits, sign
+    adjusted). Pass 0 counts them by the top 16 bits of that key (65 536 bins); the ranks
+    numpy's linear interpolation needs (⌊(n − 1) q⌋ and the next) fall in known bins;
+    pass 1 counts the values of those bins by the next 16 bits; pass 2 keeps the distinct
+    values (with their counts: ties cost nothing) sharing the rank's 32-bit prefix, a
+    range of relative width ~1e-6, and picks the ranks exactly; the result is
+    interpolated as numpy does (``_lerp``). A NaN anywhere gives NaN, as numpy."""
+
+    passes = 3
+    _B = 16
+
+    def __init__(self, q: float) -> None:
+        self.q = float(np.true_divide(q, 100))
+        if not 0 <= self.q <= 1:
+            raise ValueError(f"ExactPercentile: q = {q!r} must lie in [0, 100]")
+        self.n = 0
+        self.n_nan = 0
+        self._counts = np.zeros(1 << self._B, dtype=np.int64)
+        self._targets: list[list] = []  # per rank: [prefix, prefix bits, rank within prefix]
+        self._level2: dict[int, np.ndarray] = {}
+        self._cands: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._value: float | None = None
+
+    def _keys(self, values) -> np.ndarray:
+        v = np.asarray(values, dtype=float).ravel()
+        return _order_keys(v[~np.isnan(v)])
+
+    def add(self, pass_index: int, values) -> None:
+        if pass_index == 0:
+            v = np.asarray(values, dtype=float).ravel()
+            self.n += v.size
+            nan = np.isnan(v)
+            self.n_nan += int(np.count_nonzero(nan))
+            k = _order_keys(v[~nan])
+            self._counts += np.bincount((k >> np.uint64(64 - self._B)).astype(np.int64),
+                                        minlength=1 << self._B)
+        elif self.n_nan or not self._targets:
+            return
+        elif pass_index == 1:
+            k = self._keys(values)
+            top = k >> np.uint64(64 - self._B)
+            for prefix in self._level2:
+                sel = top == np.uint64(prefix)
+                if np.any(sel):
+                    nxt = ((k[sel] >> np.uint64(64 - 2 * self._B)) & np.uint64((1 << self._B) - 1))
+                    self._level2[prefix] += np.bincount(nxt.astype(np.int64), minlength=1 << self._B)
+        elif pass_index == 2:
+            v = np.asarray(values, dtype=float).ravel()
+            v = v[~np.isnan(v)]
+            k = _order_keys(v)
+            top = k >> np.uint64(64 - 2 * self._B)
+            for prefix, (vals, cnt) in self._cands.items():
+                sel = top == np.uint64(prefix)
+                if np.any(sel):
+                    u, c = np.unique(v[sel], return_counts=True)
+                    allv, inv = np.unique(np.concatenate([vals, u]), return_inverse=True)
+                    allc = np.zeros(allv.size, dtype=np.int64)
+                    np.add.at(allc, inv.ravel(), np.concatenate([cnt, c]))
+                    self._cands[prefix] = (allv, allc)
+
+    @staticmethod
+    def _locate(counts: np.ndarray, rank: int) -> tuple[int, int]:
+        cum = np.cumsum(counts)
+        b = int(np.searchsorted(cum, rank, side="right"))
+        return b, rank - (int(cum[b - 1]) if b else 0)
+
+    def end_pass(self, pass_index: int) -> None:
+        valid = self.n - self.n_nan
+        if self.n_nan or valid == 0:
+            if pass_index == self.passes - 1:
+                self._value = float("nan")
+            return
+        if pass_index == 0:
+            virtual = (valid - 1) * self.q
+            prev = math.floor(virtual)
+            if virtual >= valid - 1:
+                ranks = [valid - 1, valid - 1]
+            elif virtual < 0:
+                ranks = [0, 0]
+            else:
+                ranks = [prev, prev + 1]
+            self._gamma = virtual - prev if virtual < valid - 1 else 0.0
+            for r in ranks:
+                b, within = self._locate(self._counts, r)
+                self._targets.append([b, within])
+                self._level2.setdefault(b, np.zeros(1 << self._B, dtype=np.int64))
+            del self._counts
+        elif pass_index == 1:
+            for t in self._targets:
+                b2, within = self._locate(self._level2[t[0]], t[1])
+                t[0], t[1] = (t[0] << self._B) | b2, within
+                self._cands.setdefault(t[0], (np.zeros(0), np.zeros(0, dtype=np.int64)))
+            self._level2.clear()
+        elif pass_index == 2:
+            picked = []
+            for prefix, within in self._targets:
+                vals, cnt = self._cands[prefix]
+                picked.append(vals[int(np.searchsorted(np.cumsum(cnt), within, side="right"))])
+            a, b = np.float64(picked[0]), np.float64(picked[1])
+            t = np.float64(self._gamma)
+            diff = b - a
+            self._value = float(b - diff * (1 - t) if t >= 0.5 else a + diff * t)
+            self._cands.clear()
+
+    @property
+    def value(self) -> float:
+        if self._value is None:
+            raise ValueError("ExactPercentile: not all passes done")
+        return self._value
+
+
+def exact_percentile(chunks, q: float) -> float:
+    """np.percentile(np.concatenate(chunks), q) by :class:`ExactPercentile` over the chunks
+    (a sequence, read three times), bit for bit."""
+    p = ExactPercentile(q)
+    for k in range(p.passes):
+        for c in chunks:
+            p.add(k, c)
+        p.end_pass(k)
+    return p.value
+
+
+class _PackedSurfaces:
+    """:func:`_surface_height`'s "packing" free surface of each of ``nb`` groups of grains
+    (X bins), streamed in three passes: 0 the count and the range of y ∓ R (the slabs),
+    1 the largest number of slabs a grain touches (packing_fraction_profile's chunk),
+    2 the volume shares, summed in packing_fraction_profile's order."""
+
+    passes = 3
+
+    def __init__(self, nb: int, dy: float, fraction: float) -> None:
+        self.nb, self.dy, self.fraction = nb, float(dy), float(fraction)
+        self.count = np.zeros(nb, dtype=int)
+        self.lo = np.full(nb, np.inf)
+        self.hi = np.full(nb, -np.inf)
+        self.span = np.ones(nb, dtype=np.int64)
+        self.H = np.full(nb, np.nan)
+
+    def _first_last(self, b: int, y: np.ndarray, r: np.ndarray):
+        from .profiles import _searchsorted
+
+        edges, nslab = self.edges[b], self.edges[b].size - 1
+        bottom = y - r
+        first = np.clip(_searchsorted(edges, bottom, "right") - 1, 0, nslab - 1)
+        last = np.clip(_searchsorted(edges, y + r, "left") - 1, 0, nslab - 1)
+        return edges, nslab, bottom, first, last
+
+    def add(self, pass_index: int, b: int, y: np.ndarray, r: np.ndarray) -> None:
+        if y.size == 0:
+            return
+        if pass_index == 0:
+            self.count[b] += y.size
+            self.lo[b] = min(self.lo[b], float(np.min(y - r)))
+            self.hi[b] = max(self.hi[b], float(np.max(y + r)))
+        elif pass_index == 1:
+            _, _, _, first, last = self._first_last(b, y, r)
+            self.span[b] = max(self.span[b], int(np.max(last - first) + 1))
+        else:
+            from .profiles import _BELOW
+
+            edges, nslab, bottom, first, last = self._first_last(b, y, r)
+            span = int(max(np.max(last - first) + 1, 1))
+            k = np.minimum(first[:, None] + np.arange(span + 1), nslab)
+            rr = r[:, None]
+            measure = _BELOW[3](np.clip(edges[k] - bottom[:, None], 0.0, 2.0 * rr), rr)
+            share = np.diff(measure, axis=1)
+            slab = np.minimum(k[:, :-1], nslab - 1)
+            # packing_fraction_profile adds bincount(chunk) to the total chunk by chunk:
+            # a chunk's own sum is sequential (np.add.at), then added to the total.
+            at = 0
+            while at < y.size:
+                room = self.chunk[b] - self.in_chunk[b]
+                part = slice(at, at + room)
+                np.add.at(self.cur[b], slab[part].ravel(), share[part].ravel())
+                took = min(room, y.size - at)
+                at += took
+                self.in_chunk[b] += took
+                if self.in_chunk[b] == self.chunk[b]:
+                    self.total[b] += self.cur[b]
+                    self.cur[b][:] = 0.0
+                    self.in_chunk[b] = 0
+
+    def end_pass(self, pass_index: int) -> None:
+        from .profiles import _CHUNK_PAIRS
+
+        if pass_index == 0:
+            dy = self.dy
+            self.edges = [np.arange(self.lo[b], self.hi[b] + 2 * dy + dy, dy) if self.count[b] else None
+                          for b in range(self.nb)]
+        elif pass_index == 1:
+            self.chunk = [max(1, _CHUNK_PAIRS // (int(s) + 1)) for s in self.span]
+            self.in_chunk = [0] * self.nb
+            self.total = [None if e is None else np.zeros(e.size - 1) for e in self.edges]
+            self.cur = [None if e is None else np.zeros(e.size - 1) for e in self.edges]
+        else:
+            for b in range(self.nb):
+                if self.count[b] == 0:
+                    continue
+                if self.in_chunk[b]:
+                    self.total[b] += self.cur[b]
+                edges = self.edges[b]
+                nu = self.total[b] / (1.0 * np.diff(edges))
+                try:
+                    self.H[b] = free_surface(0.5 * (edges[:-1] + edges[1:]), nu, self.fraction)
+                except ValueError:
+                    self.H[b] = float("nan")
+            del self.total, self.cur
+
+
+def _bin_of(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    return np.searchsorted(edges, x, side="right") - 1
+
+
+class StreamingSurfaceProfile:
+    """:func:`free_surface_profile` (method "packing") of grains fed frame by frame, in
+    three passes (:class:`_PackedSurfaces`); ``result()`` is the SurfaceProfile the
+    function gives on the frames concatenated. ``bins``: the X edges."""
+
+    passes = 3
+
+    def __init__(self, *, d: float, bins, dy: float | None = None, fraction: float = 0.5,
+                 min_count: int = 10) -> None:
+        self.d = d
+        self.edges = np.asarray(bins, dtype=float)
+        _edges(self.edges, self.edges, "free_surface_profile")
+        self.min_count = min_count
+        self.surf = _PackedSurfaces(self.edges.size - 1, d / 4 if dy is None else float(dy), fraction)
+
+    def add(self, pass_index: int, x, y, radius=None) -> None:
+        x, y = _arrays(x, y, names="x, y")
+        r = np.broadcast_to(np.asarray(self.d / 2 if radius is None else radius, dtype=float), x.shape)
+        k = _bin_of(x, self.edges)
+        for b in range(self.surf.nb):
+            sel = k == b
+            self.surf.add(pass_index, b, y[sel], r[sel])
+
+    def end_pass(self, pass_index: int) -> None:
+        self.surf.end_pass(pass_index)
+
+    def result(self) -> SurfaceProfile:
+        s = self.surf
+        H = np.where(s.count >= self.min_count, s.H, np.nan)
+        return SurfaceProfile(x_centres=0.5 * (self.edges[:-1] + self.edges[1:]), H=H,
+                              count=s.count.copy(), method="packing")
+
+
+class StreamingAlongX:
+    """:func:`profiles_along_x` of grains fed frame by frame, in five passes: 0–2 each
+    window's free surface (:class:`_PackedSurfaces`; pass 0 also the top centre, pass 1
+    the per-slab sums of V_X, in bincount's order); after pass 2 h and y_base (the same
+    ValueErrors as the function, window by window); 3 the count and 4 the pairwise sum
+    of the V_X of the surface layer [H − d, H) (np.mean's order needs the count).
+    ``partial()`` after pass 2 gives H, h, y_base (v_surf NaN); ``result()`` after pass 4."""
+
+    passes = 5
+
+    def __init__(self, *, d: float, x_edges, dy: float | None = None, slope_fraction: float = 0.7,
+                 window: int = 7, min_count: int = 50) -> None:
+        self.d = d
+        self.edges = _edges(np.asarray(x_edges, dtype=float), x_edges, "profiles_along_x")
+        self.nb = nb = self.edges.size - 1
+        self.dy = d / 2 if dy is None else float(dy)
+        self.slope_fraction, self.window, self.min_count = slope_fraction, window, min_count
+        self.surf = _PackedSurfaces(nb, d / 4, 0.5)
+        self.ymax = np.full(nb, -np.inf)
+        self.out = {k: np.full(nb, np.nan) for k in ("H", "h", "y_base", "v_surf")}
+        self.n_top = np.zeros(nb, dtype=int)
+
+    def add(self, pass_index: int, x, y, vx, radius=None) -> None:
+        x, y, vx = _arrays(x, y, vx, names="x, y, vx")
+        r = np.broadcast_to(np.asarray(self.d / 2 if radius is None else radius, dtype=float), x.shape)
+        k = _bin_of(x, self.edges)
+        for b in range(self.nb):
+            sel = k == b
+            if not np.any(sel):
+                continue
+            yb = y[sel]
+            if pass_index <= 2:
+                self.surf.add(pass_index, b, yb, r[sel])
+            if pass_index == 0:
+                self.ymax[b] = max(self.ymax[b], float(np.max(yb)))
+            elif pass_index == 1:
+                from .profiles import _slab_index
+
+                s = _slab_index(yb, self.y_edges[b])
+                inside = s >= 0
+                np.add.at(self.vsum[b], s[inside], vx[sel][inside])
+                np.add.at(self.vcount[b], s[inside], 1.0)
+            elif pass_index >= 3:
+                H = self.out["H"][b]
+                top = (yb >= H - self.d) & (yb < H)
+                if pass_index == 3:
+                    self.n_top[b] += int(np.count_nonzero(top))
+                else:
+                    self.top_sum[b].add(vx[sel][top])
+
+    def end_pass(self, pass_index: int) -> None:
+        if pass_index <= 2:
+            self.surf.end_pass(pass_index)
+        if pass_index == 0:
+            self.y_edges = [np.arange(0.0, self.ymax[b] + self.dy, self.dy) for b in range(self.nb)]
+            self.vsum = [np.zeros(max(e.size - 1, 0)) for e in self.y_edges]
+            self.vcount = [np.zeros(max(e.size - 1, 0)) for e in self.y_edges]
+        elif pass_index == 2:
+            from .profiles import _divide
+
+            edges, out = self.edges, self.out
+            for b in range(self.nb):
+                count = int(self.surf.count[b])
+                where = f"profiles_along_x: window {b} (x ∈ [{edges[b]:.4g}, {edges[b + 1]:.4g}) m)"
+                if count < self.min_count:
+                    raise ValueError(f"{where} holds {count} grains, fewer than min_count = {self.min_count}")
+                H = self.surf.H[b]
+                if not np.isfinite(H):
+                    raise ValueError(f"{where}: no free surface (the packing never falls to half its plateau)")
+                vmean, n = _divide(self.vsum[b], self.vcount[b]), self.vcount[b]
+                ye = self.y_edges[b]
+                yc = 0.5 * (ye[:-1] + ye[1:])
+                keep = n > 0
+                try:
+                    layer = flowing_thickness(yc[keep], vmean[keep], H, slope_fraction=self.slope_fraction,
+                                              window=self.window)
+                except ValueError as exc:
+                    raise ValueError(f"{where}: {exc}") from exc
+                out["H"][b], out["h"][b], out["y_base"][b] = H, layer.h, layer.y_base
+            del self.vsum, self.vcount
+        elif pass_index == 3:
+            self.top_sum = [PairwiseSum(n) for n in self.n_top]
+        elif pass_index == 4:
+            for b in range(self.nb):
+                self.out["v_surf"][b] = float(self.top_sum[b].mean()) if self.n_top[b] else float("nan")
+            del self.top_sum
+
+    def partial(self) -> AlongX:
+        return AlongX(x_centres=0.5 * (self.edges[:-1] + self.edges[1:]), count=self.surf.count.copy(),
+                      **{k: v.copy() for k, v in self.out.items()})
+
+    def result(self) -> AlongX:
+        return self.partial()
+
+
+class StreamingPhi:
+    """:func:`phi_estimators` of grains fed frame by frame, in five passes: 0–2 the
+    default threshold's percentile (:class:`ExactPercentile`; skipped when ``v_min`` is
+    given: the passes still run, empty), 3 the flowing grains' count and φ2's per-cell
+    sums (in bincount's order, the cells sorted as np.unique sorts them), 4 the pairwise
+    sums of arctan(V_Y/V_X) and V_Y/V_X (np.mean's order). ``v_min`` is known after
+    pass 2; ``result()`` after pass 4 is the function's dict, bit for bit."""
+
+    passes = 5
+
+    def __init__(self, *, d: float, theta: float, v_min: float | None = None,
+                 min_cell_count: int = 1) -> None:
+        if not d > 0:
+            raise ValueError(f"phi_estimators: d = {d!r} must be > 0")
+        self.d, self.theta, self.min_cell_count = d, theta, min_cell_count
+        self.v_min = v_min
+        self._pct = ExactPercentile(FLOWING_PERCENTILE) if v_min is None else None
+        self.n_speeds = 0
+        self.n = 0
+        self._slot: dict[tuple, int] = {}
+        self._sx = np.zeros(0)
+        self._sy = np.zeros(0)
+        self._cnt = np.zeros(0, dtype=np.int64)
+
+    def add(self, pass_index: int, x, y, vx, vy, z=None) -> None:
+        x, y, vx, vy = _arrays(x, y, vx, vy, names="x, y, vx, vy")
+        speed = np.hypot(vx, vy)
+        if pass_index <= 2:
+            self.n_speeds += speed.size if pass_index == 0 else 0
+            if self._pct is not None:
+                self._pct.add(pass_index, speed)
+            return
+        flowing = (speed >= self.v_min) & (vx > 0) & np.isfinite(speed)
+        x, y, vx, vy = x[flowing], y[flowing], vx[flowing], vy[flowing]
+        if pass_index == 3:
+            self.n += x.size
+            cell = PHI2_CELL * self.d
+            coords = [x, y] if z is None else [x, y, _arrays(z, names="z")[0][flowing]]
+            keys = np.stack([np.floor(c / cell).astype(np.int64) for c in coords], axis=1)
+            if keys.shape[0] == 0:
+                return
+            uk, inv = np.unique(keys, axis=0, return_inverse=True)
+            slots = np.empty(uk.shape[0], dtype=np.int64)
+            for i, row in enumerate(map(tuple, uk.tolist())):
+                s = self._slot.get(row)
+                if s is None:
+                    s = self._slot[row] = len(self._slot)
+                slots[i] = s
+            grow = len(self._slot) - self._sx.size
+            if grow:
+                self._sx = np.concatenate([self._sx, np.zeros(grow)])
+                self._sy = np.concatenate([self._sy, np.zeros(grow)])
+                self._cnt = np.concatenate([self._cnt, np.zeros(grow, dtype=np.int64)])
+            idx = slots[inv.ravel()]
+            np.add.at(self._sx, idx, vx)
+            np.add.at(self._sy, idx, vy)
+            np.add.at(self._cnt, idx, 1)
+        else:
+            self._a1.add(np.arctan(vy / vx))
+            self._a3.add(vy / vx)
+
+    def end_pass(self, pass_index: int) -> None:
+        if pass_index <= 2 and self._pct is not None:
+            self._pct.end_pass(pass_index)
+            if pass_index == 2:
+                self.v_min = FLOWING_FRACTION * float(self._pct.value) if self.n_speeds else 0.0
+        elif pass_index == 3:
+            if self.n == 0:
+                raise ValueError(f"phi_estimators: no flowing grain (speed ≥ v_min = {self.v_min:.3g} m/s "
+                                 "and V_X > 0)")
+            order = [self._slot[k] for k in sorted(self._slot)]
+            sx, sy, cnt = self._sx[order], self._sy[order], self._cnt[order]
+            ok = (cnt >= self.min_cell_count) & (sx > 0)
+            if not np.any(ok):
+                raise ValueError(f"phi_estimators: no 1.5d cell holds {self.min_cell_count} flowing grains")
+            self.phi2 = self.theta - float(np.degrees(np.mean(np.arctan(sy[ok] / sx[ok]))))
+            self.n_cells = int(np.count_nonzero(ok))
+            self._a1, self._a3 = PairwiseSum(self.n), PairwiseSum(self.n)
+        elif pass_index == 4:
+            alpha1 = float(np.degrees(self._a1.mean()))
+            phi3 = self.theta - float(np.degrees(np.arctan(self._a3.mean())))
+            phi1 = self.theta - alpha1
+            values = (phi1, self.phi2, phi3)
+            self._result = {"phi1": phi1, "phi2": self.phi2, "phi3": phi3,
+                            "spread": max(values) - min(values), "alpha1": alpha1, "n_grains": self.n,
+                            "n_cells": self.n_cells, "v_min": float(self.v_min)}
+
+    def result(self) -> dict:
+        return dict(self._result)

@@ -134,23 +134,31 @@ def _uniform_region(v: dict[str, Any], d: float) -> tuple[float, float]:
 
 
 class SSHOpen(RunAnalysis):
-    """A finished ``ssh-open`` run, its steady frames streamed twice.
+    """A finished ``ssh-open`` run, its steady frames streamed five times.
 
     Before: the time series (inflow, outflow, grains in the channel) and the steady window
     (found on N(t) unless ``window`` is given; ``steady_tol`` the plateau test's relative
-    tolerance, default the run's ``steady_tol``, else 5 %). Pass 1: the grains of the
-    uniform region (x, y, z, V_x, V_y, R; the estimators of φ, H(x) and the flowing layer
-    average "sur plusieurs instants" over them together) and each frame's H(x) for the
-    traffic waves. Pass 2: the flowing grains' count and the heap's packing, which need
-    the speed threshold and the flowing layer's base that pass 1 gave.
+    tolerance, default the run's ``steady_tol``, else 5 %). The estimators of φ, H(x) and
+    the flowing layer average "sur plusieurs instants" over the uniform region's grains of
+    all the steady frames together; they are the streaming variants in :mod:`channel`
+    (:class:`channel.StreamingPhi`, :class:`channel.StreamingSurfaceProfile`,
+    :class:`channel.StreamingAlongX`), equal bit for bit to the whole-array functions on
+    those grains concatenated:
 
-    Memory: the uniform region's grains over the steady window, six columns (not the
-    frames): φ1–φ3's threshold is a percentile of all their speeds and H(x), h(x) are
-    profiles of all of them.
+    - passes 0–2: the speed threshold's percentile exactly (histograms of the speeds,
+      then the few values near the rank); the free surfaces' slab ranges, chunks and
+      volume shares; V_X(y) per window; pass 0 also each frame's H(x) for the waves;
+    - pass 3 (the threshold, H(x) and the flowing layer's base known): φ2's cells and the
+      flowing grains' count, the flowing grains in the channel and the heap's packing;
+    - pass 4: the sums of φ1 and φ3 and of the surface speed (numpy's pairwise order,
+      which needs the counts of pass 3).
+
+    Memory: per-bin and per-cell accumulators and one row of H(x) per frame, flat in the
+    number of frames.
     """
 
     experiment = "ssh-open"
-    passes = 2
+    passes = 5
     COLUMNS = ("x", "y", "z", "vx", "vy", "radius")
 
     def __init__(self, run_dir: str | Path, *, window: tuple[float, float] | None = None,
@@ -195,7 +203,12 @@ class SSHOpen(RunAnalysis):
             self.region, self.region_error = None, exc
         x_lo, x_hi = self.region or (0.0, 1.0)
         self.wave_edges = np.arange(x_lo, x_hi + 0.5 * WAVE_BIN_D * d, WAVE_BIN_D * d)
-        self.parts: dict[str, list[np.ndarray]] = {k: [] for k in self.COLUMNS}
+        d = self.d
+        self.phi_acc = channel.StreamingPhi(d=d, theta=self.theta)
+        n_bins = max(3, int((x_hi - x_lo) / (2 * d)))
+        self.surf_acc = channel.StreamingSurfaceProfile(d=d, bins=np.linspace(x_lo, x_hi, n_bins + 1))
+        self.ax_acc = channel.StreamingAlongX(d=d, x_edges=np.linspace(x_lo, x_hi, N_WINDOWS + 1))
+        self.heap_slab: np.ndarray | None = None
         self.frame_times: list[float] = []
         self.H_rows: list[np.ndarray] = []
         self.wave_error: ValueError | None = None
@@ -206,10 +219,14 @@ class SSHOpen(RunAnalysis):
         if self.region is None:
             return
         x_lo, x_hi = self.region
-        if self.pass_index == 0:
-            uni = (f["x"] >= x_lo) & (f["x"] < x_hi)
-            for k in self.COLUMNS:
-                self.parts[k].append(f[k][uni])
+        p = self.pass_index
+        uni = (f["x"] >= x_lo) & (f["x"] < x_hi)
+        sub = {k: f[k][uni] for k in self.COLUMNS}
+        self.phi_acc.add(p, sub["x"], sub["y"], sub["vx"], sub["vy"], z=sub["z"])
+        if p < self.surf_acc.passes:
+            self.surf_acc.add(p, sub["x"], sub["y"], radius=sub["radius"])
+        self.ax_acc.add(p, sub["x"], sub["y"], sub["vx"], radius=sub["radius"])
+        if p == 0:
             self.frame_times.append(f.timestep * self.dt)
             if self.wave_error is None:
                 try:
@@ -218,50 +235,43 @@ class SSHOpen(RunAnalysis):
                     self.H_rows.append(hf.H[0])
                 except ValueError as exc:
                     self.wave_error = exc
-        else:
+        elif p == 3:
             speeds = np.hypot(f["vx"], f["vy"])
-            self.n_fast += int(np.sum(speeds >= self.phis["v_min"]))
+            self.n_fast += int(np.sum(speeds >= self.phi_acc.v_min))
             if self.heap_slab is not None:
-                sel = (f["x"] >= x_lo) & (f["x"] < x_hi)
                 self.nu_heap_sum += profiles.packing_fraction_profile(
-                    f["y"][sel], f["radius"][sel], self.heap_slab, (x_hi - x_lo) * self.W)[0]
+                    sub["y"], sub["radius"], self.heap_slab, (x_hi - x_lo) * self.W)[0]
 
     def _end_pass(self) -> None:
-        if self.pass_index == 0:
+        p = self.pass_index
+        if p == 0:
             t0, t1 = self.window
             self.require_frames(3, "{run_dir}: only {n} dump frames in the steady window "
                                    f"[{t0:.3g}, {t1:.3g}] s; dump more often (dump_dt)")
             if self.region_error is not None:
                 raise self.region_error
             self.nf = self.n_frames
-            self._estimators()
-
-    def _estimators(self) -> None:
-        """Between the passes: φ (§5.2.1), H(x) and the flowing layer along x over pass 1's grains."""
-        d, theta, nf, run_dir = self.d, self.theta, self.nf, self.run_dir
-        x_lo, x_hi = self.region
-        sub = {k: np.concatenate(p) for k, p in self.parts.items()}
-        del self.parts
-        # Free-surface angle: velocities (§5.2.1) and the surface's slope.
-        self.phis = channel.phi_estimators(sub["x"], sub["y"], sub["vx"], sub["vy"], d=d, theta=theta,
-                                           z=sub["z"])
-        n_bins = max(3, int((x_hi - x_lo) / (2 * d)))
-        surf_edges = np.linspace(x_lo, x_hi, n_bins + 1)
-        self.surf = surf = channel.free_surface_profile(sub["x"], sub["y"], d=d, bins=surf_edges,
-                                                        radius=sub["radius"], min_count=10 * nf)
-        ok = np.isfinite(surf.H)
-        self.angle = channel.phi_from_surface(surf.x_centres[ok], surf.H[ok], theta)
-        # The flowing layer along x: uniformity.
-        win_edges = np.linspace(x_lo, x_hi, N_WINDOWS + 1)
+            self.surf_acc.min_count = 10 * self.nf
+        self.phi_acc.end_pass(p)
+        if p < self.surf_acc.passes:
+            self.surf_acc.end_pass(p)
         try:
-            self.ax = channel.profiles_along_x(sub["x"], sub["y"], sub["vx"], d=d, x_edges=win_edges,
-                                               radius=sub["radius"])
+            self.ax_acc.end_pass(p)
         except ValueError as exc:
-            raise AnalysisError(f"{run_dir}: the flowing layer along x: {exc}") from None
-        # The static heap's packing, in the uniform region between 1 d above the base and
-        # 1 d below the flowing layer's base (pass 2); NU_HEAP_DEFAULT if thinner than 2 d.
-        y_base = float(np.nanmin(self.ax.y_base))
-        self.heap_slab = None if y_base - 2 * d < 2 * d else np.array([d, y_base - d])
+            raise AnalysisError(f"{self.run_dir}: the flowing layer along x: {exc}") from None
+        if p == 2:
+            # Free-surface angle from the surface's slope; the static heap's packing (pass 3)
+            # in the uniform region between 1 d above the base and 1 d below the flowing
+            # layer's base; NU_HEAP_DEFAULT if thinner than 2 d.
+            d = self.d
+            self.surf = surf = self.surf_acc.result()
+            ok = np.isfinite(surf.H)
+            self.angle = channel.phi_from_surface(surf.x_centres[ok], surf.H[ok], self.theta)
+            y_base = float(np.nanmin(self.ax_acc.partial().y_base))
+            self.heap_slab = None if y_base - 2 * d < 2 * d else np.array([d, y_base - d])
+        elif p == 4:
+            self.phis = self.phi_acc.result()
+            self.ax = self.ax_acc.result()
 
     def _conclude(self) -> OpenAnalysis:
         d, L, W, theta, q_req = self.d, self.L, self.W, self.theta, self.q_req

@@ -27,7 +27,7 @@ import pytest
 from granflow import analyzers
 from granflow.decks import params as P
 from granflow.decks import templater
-from granflow.postproc import avalanche, base, ssh_periodic, supported_open, supported_periodic
+from granflow.postproc import avalanche, base, ssh_open, ssh_periodic, supported_open, supported_periodic
 from granflow.postproc.errors import AnalysisError
 from granflow.postproc.report import build_report
 
@@ -185,6 +185,37 @@ def channel_run(tmp: Path, n_frames: int, n: int = 1500) -> Path:
                               n_in, n_out, 0 * series_steps])
     _write(run_dir, rec, frames(), ["c_ke", "c_vxsum", "v_nflow", "v_n_in", "v_n_out", "v_n_skip"], series)
     return run_dir
+
+
+def ssh_open_run(tmp: Path, n_frames: int, n: int = 3000) -> tuple[Path, tuple[float, float]]:
+    """The open SSH channel at steady state: n grains over x ∈ [0, L] up to a surface falling
+    along x, V_x = e^{(y − H(x))/2d}, flowing parallel to it; N constant, n_in at Q."""
+    run_dir, rec = _new_run(tmp, "ssh-open", {})
+    v, dt = rec["values"], rec["derived"]["dt"]
+    d, L, W, Q = v["d"], v["L"], v["W"], v["Q"]
+    cols = ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"]
+    frame_steps, series_steps = _steps(n_frames)
+
+    def frames():
+        for k, step in enumerate(frame_steps):
+            rng = np.random.default_rng(k)
+            t = np.zeros((n, len(cols)))
+            t[:, 0], t[:, 1] = np.arange(1, n + 1), 1
+            t[:, 2] = rng.uniform(0, L, n)
+            top = 20 * d - 0.3 * t[:, 2]
+            t[:, 3] = rng.uniform(0.5 * d, 1, n) * top
+            t[:, 4] = rng.uniform(0.5 * d, W - 0.5 * d, n)
+            t[:, 5] = np.exp((t[:, 3] - top) / (2 * d)) + 0.01 * rng.normal(size=n)
+            t[:, 6] = -0.3 * t[:, 5] + 0.01 * rng.normal(size=n)
+            t[:, 7] = 0.01 * rng.normal(size=n)
+            t[:, 8] = 0.5 * d
+            yield int(step), cols, t, ((0, L + 5 * d), (-d, 40 * d), (0, W))
+
+    ts = series_steps * dt
+    n_in = np.floor(Q * ts) + n
+    series = np.column_stack([series_steps, np.full(ts.size, n), n_in, n_in - n, 0 * ts, 0 * ts])
+    _write(run_dir, rec, frames(), ["v_n_channel", "v_n_in", "v_n_removed", "c_ke", "c_vxsum"], series)
+    return run_dir, (0.0, float(frame_steps[-1] * dt))
 
 
 def avalanche_run(tmp: Path, n_frames: int) -> Path:
@@ -364,6 +395,7 @@ ANALYSES = {
                            lambda rd, w: supported_periodic.analyze_run(rd, window=w)),
     "supported_open": (lambda p, n: (channel_run(p, n), None), lambda rd, w: supported_open.analyze_run(rd)),
     "avalanche": (lambda p, n: (avalanche_run(p, n), None), lambda rd, w: avalanche.analyze_run(rd)),
+    "ssh_open": (lambda p, n: ssh_open_run(p, n), lambda rd, w: ssh_open.analyze_run(rd, window=w)),
 }
 
 

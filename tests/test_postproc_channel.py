@@ -380,3 +380,105 @@ def test_open_run_figures_from_an_analysis_record(tmp_path):
     assert [p.name for p in paths] == ["grains_in_channel.png", "heap_growth.png", "inflow.png",
                                        "along_x.png", "waves.png"]
     assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+
+
+# ----------------------------------------------------------------------------- streaming variants
+# Each equals its whole-array function BIT FOR BIT on the frames concatenated (ssh_open's
+# outputs must not move when it streams instead of holding the grains).
+
+from granflow.postproc import channel as C  # noqa: E402
+from granflow.postproc import profiles as _profiles  # noqa: E402
+
+
+def _stream(obj, frames, feed):
+    for p in range(obj.passes):
+        for f in frames:
+            feed(obj, p, f)
+        obj.end_pass(p)
+    return obj
+
+
+def _channel_frames(rng, n_frames=6, n=2500):
+    """Grains under a surface falling along x, V_x = e^{(y − H)/2d} flowing along it,
+    three radii; velocities rounded to 3 digits in half the frames (ties)."""
+    frames = []
+    for k in range(n_frames):
+        x = rng.uniform(0, 30 * d, n)
+        top = 14 * d - 0.2 * x
+        y = rng.uniform(0.5 * d, 1, n) * top
+        vx = np.exp((y - top) / (2 * d)) + 0.01 * rng.normal(size=n)
+        vy = -0.2 * vx + 0.01 * rng.normal(size=n)
+        if k % 2:
+            vx, vy = np.round(vx, 3), np.round(vy, 3)
+        frames.append({"x": x, "y": y, "z": rng.uniform(0, 4 * d, n), "vx": vx, "vy": vy,
+                       "radius": 0.5 * d * rng.choice([0.9, 1.0, 1.1], n)})
+    return frames, {k: np.concatenate([f[k] for f in frames]) for k in frames[0]}
+
+
+def test_exact_percentile_equals_numpy_bit_for_bit():
+    rng = np.random.default_rng(1)
+    for trial in range(120):
+        n = int(rng.integers(1, 4000))
+        a = rng.exponential(size=n) * 10 ** rng.uniform(-4, 4)
+        if trial % 3 == 0:
+            a = np.round(a, 1)  # many ties
+        if trial % 4 == 0:
+            a = a - np.median(a)  # negative values too
+        if trial % 7 == 0:
+            a[: n // 2] = a[0]  # one value repeated half the time
+        chunks = np.array_split(a, int(rng.integers(1, 15)))
+        for q in (0, 0.5, 10, 25, 50, 73.3, 90, 99, 99.9, 100):
+            assert C.exact_percentile(chunks, q) == np.percentile(a, q), (trial, n, q)
+    assert math.isnan(C.exact_percentile([np.array([1.0, np.nan, 2.0])], 50))
+
+
+def test_pairwise_sum_equals_numpy_sum_for_any_size_and_pieces():
+    rng = np.random.default_rng(2)
+    for n in [0, 1, 7, 8, 9, 127, 128, 129, 255, 1000, 8192, 8193, 54321]:
+        a = rng.normal(size=n) * 10 ** rng.uniform(-3, 3, size=n)
+        s = C.PairwiseSum(n)
+        for piece in np.array_split(a, 7):
+            s.add(piece)
+        assert s.value == np.sum(a), n
+        if n:
+            assert s.mean() == np.mean(a), n
+    with pytest.raises(ValueError, match="more than"):
+        C.PairwiseSum(2).add(np.ones(3))
+
+
+def test_streaming_phi_equals_phi_estimators():
+    frames, cat = _channel_frames(np.random.default_rng(3))
+    ref = phi_estimators(cat["x"], cat["y"], cat["vx"], cat["vy"], d=d, theta=THETA, z=cat["z"])
+    got = _stream(C.StreamingPhi(d=d, theta=THETA), frames,
+                  lambda o, p, f: o.add(p, f["x"], f["y"], f["vx"], f["vy"], z=f["z"])).result()
+    assert got == ref
+    ref2 = phi_estimators(cat["x"], cat["y"], cat["vx"], cat["vy"], d=d, theta=THETA, v_min=0.3)
+    got2 = _stream(C.StreamingPhi(d=d, theta=THETA, v_min=0.3), frames,
+                   lambda o, p, f: o.add(p, f["x"], f["y"], f["vx"], f["vy"])).result()
+    assert got2 == ref2
+
+
+@pytest.mark.parametrize("chunk_pairs", [None, 3000])
+def test_streaming_surface_and_along_x_equal_the_whole_array_functions(monkeypatch, chunk_pairs):
+    if chunk_pairs is not None:  # packing_fraction_profile's chunks then split the bins
+        monkeypatch.setattr(_profiles, "_CHUNK_PAIRS", chunk_pairs)
+    frames, cat = _channel_frames(np.random.default_rng(4))
+    edges = np.linspace(2 * d, 28 * d, 9)
+    ref = free_surface_profile(cat["x"], cat["y"], d=d, bins=edges, radius=cat["radius"], min_count=60)
+    got = _stream(C.StreamingSurfaceProfile(d=d, bins=edges, min_count=60), frames,
+                  lambda o, p, f: o.add(p, f["x"], f["y"], radius=f["radius"])).result()
+    assert np.array_equal(got.H, ref.H, equal_nan=True) and np.all(np.isfinite(ref.H))
+    assert np.array_equal(got.count, ref.count) and np.array_equal(got.x_centres, ref.x_centres)
+    win = np.linspace(2 * d, 28 * d, 4)
+    ref_ax = profiles_along_x(cat["x"], cat["y"], cat["vx"], d=d, x_edges=win, radius=cat["radius"])
+    got_ax = _stream(C.StreamingAlongX(d=d, x_edges=win), frames,
+                     lambda o, p, f: o.add(p, f["x"], f["y"], f["vx"], radius=f["radius"])).result()
+    for k in ("x_centres", "H", "h", "y_base", "v_surf", "count"):
+        assert np.array_equal(getattr(got_ax, k), getattr(ref_ax, k), equal_nan=True), k
+
+
+def test_streaming_along_x_says_which_window_is_too_thin():
+    frames, _ = _channel_frames(np.random.default_rng(5), n_frames=2, n=200)
+    with pytest.raises(ValueError, match="window 0 .* fewer than min_count"):
+        _stream(C.StreamingAlongX(d=d, x_edges=np.linspace(0, 30 * d, 4), min_count=1000), frames,
+                lambda o, p, f: o.add(p, f["x"], f["y"], f["vx"], radius=f["radius"]))
