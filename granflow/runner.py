@@ -508,6 +508,10 @@ def _check_styles(run_dir: Path, rec: dict[str, Any], eng: Engine, *, np: int,
                       stopped_at_step=None, ended=_now(), wall_time_s=0.0, warnings=[],
                       errors=missing, refused="the executable lacks styles the deck needs; "
                       "the engine was not started")
+        # the attempt's log says why there is no engine output (status shows its tail)
+        atomic_write_text(run_dir / record["log"], "".join(
+            [f"granflow: {eng.executable()} was not started: its -h lacks styles {deck} "
+             "needs\n"] + [f"{line}\n" for line in missing]))
         _write_record(run_dir, record)
     detail = "\n  ".join(missing)
     raise RunError(f"{eng.name} run in {run_dir} failed before its engine started (not "

@@ -5,7 +5,10 @@ progress lines included, goes to ``CAMPAIGN/logs/<name>.out``); a tqdm bar count
 campaign's finished runs on a terminal; where stdout is not one, a plain line does, at
 every tenth of the campaign and at least every 60 s. ``--lmp``/``--liggghts``/``--mpirun``
 are checked before anything starts and passed to every run (the ``GRANFLOW_*`` variables
-and the campaign's ``granflow.toml`` each run finds itself). What runs
+and the campaign's ``granflow.toml`` each run finds itself). Inside a Slurm allocation,
+``-j`` defaults to its tasks / np and ``-j x np`` may not exceed them (refused); each run's
+``srun`` is a job step, and Slurm queues a step until its CPUs are free unless the
+launcher says ``srun --exact``. What runs
 is chosen by :func:`granflow.campaign.status.select`: pending, interrupted and cancelled
 points (resumed when they have restart files, else rerun after removing what the previous
 attempt wrote), failed ones only with ``retry_failed``; never a completed one.
@@ -36,7 +39,7 @@ from tqdm import tqdm
 from granflow import config as config_mod
 from granflow.core import lock as rundir_lock
 from granflow.core.rundir import RunDir
-from granflow.engines import configured
+from granflow.engines import allocation_tasks, configured
 from granflow.runner import PlainProgress, plain_progress_wanted
 
 from . import slurm as slurm_mod
@@ -114,9 +117,16 @@ def launch_local(campaign_dir: str | Path, *, jobs: int | None = None, np: int |
     campaign_dir = Path(campaign_dir).resolve()
     campaign = sweep_mod.load_campaign(campaign_dir)
     np = np or int(campaign.get("np", 1))
-    jobs = jobs or default_jobs(np)
+    tasks = allocation_tasks() if os.environ.get("SLURM_JOB_ID") else None
+    jobs = jobs or (max(1, tasks // np) if tasks else default_jobs(np))
     if jobs < 1 or np < 1:
         raise CampaignError(f"-j {jobs} / --np {np}: both must be >= 1")
+    if tasks is not None and jobs * np > tasks:  # never oversubscribe the allocation
+        raise CampaignError(
+            f"-j {jobs} x --np {np} = {jobs * np} ranks at once: more than the {tasks} task(s) "
+            f"of Slurm job {os.environ['SLURM_JOB_ID']}; refusing to oversubscribe the "
+            "allocation (" + (f"-j {tasks // np} fits)" if tasks >= np else
+                              f"--np {tasks} or less, or ask Slurm for more tasks)"))
     extra = run_options(campaign_dir, campaign["engine"], lmp=lmp, liggghts=liggghts,
                         mpirun=mpirun)
     result = LocalResult()
