@@ -79,11 +79,18 @@ start() {
   mkdir -p "$dir"/{munge,state,spool,log,pids}
   # munged refuses a socket directory others cannot reach and a key others can read.
   chmod 755 "$dir" "$dir/munge"
-  local user cpus ctld_port d_port
+  local user cpus mem ctld_port d_port
   user=$(id -un)
   cpus=$(nproc)
   [ "$cpus" -ge 2 ] || cpus=2  # room for the 2-rank test runs (config_overrides accepts it)
+  # the node's memory in MB, so that jobs asking for --mem can run (default RealMemory: 1)
+  mem=$(awk '/^MemTotal:/ {printf "%d", $2 / 1024 * 0.9}' /proc/meminfo 2>/dev/null || true)
+  [ -n "$mem" ] && [ "$mem" -ge 256 ] || mem=1024
   read -r ctld_port d_port < <(free_ports 2 | xargs)
+  # Job ids that no earlier cluster of this machine used: MPICH under srun names its shared
+  # memory after the job and step (/dev/shm/mpich_shm_*), and a cancelled step leaves its
+  # segment behind; the same "job 2 step 0" of the next cluster would open it and fail.
+  local first_job=$(( ((RANDOM * 32768 + RANDOM) % 60000) * 1000 + 1 ))
 
   # munge: a fresh key, its own socket
   if [ ! -s "$dir/munge/munge.key" ]; then
@@ -121,6 +128,7 @@ TaskPlugin=task/none
 JobAcctGatherType=jobacct_gather/none
 AccountingStorageType=accounting_storage/none
 MpiDefault=none
+FirstJobId=$first_job
 SchedulerType=sched/backfill
 SchedulerParameters=batch_sched_delay=0
 SelectType=select/cons_tres
@@ -132,7 +140,8 @@ ReturnToService=2
 MinJobAge=600
 # Seconds between SIGTERM and SIGKILL on cancel or time limit.
 KillWait=5
-NodeName=localnode NodeAddr=127.0.0.1 NodeHostname=localhost CPUs=$cpus State=UNKNOWN
+# Feature "granflow" lets tests try --constraint (one a node lacks is refused at submission).
+NodeName=localnode NodeAddr=127.0.0.1 NodeHostname=localhost CPUs=$cpus RealMemory=$mem Features=granflow State=UNKNOWN
 PartitionName=debug Nodes=localnode Default=YES MaxTime=INFINITE State=UP
 EOF
   export SLURM_CONF="$dir/slurm.conf"
@@ -165,7 +174,7 @@ EOF
     stop "$dir"
     die "node not idle after ${START_TIMEOUT}s (state '${state}'); logs in $dir/log"
   fi
-  say "up in $((SECONDS - t0))s: node localnode ($cpus CPUs), partition debug, slurmctld port $ctld_port, in $dir"
+  say "up in $((SECONDS - t0))s: node localnode ($cpus CPUs, $mem MB), partition debug, slurmctld port $ctld_port, in $dir"
   say "stop with: $0 stop $dir"
   echo "export SLURM_CONF=$dir/slurm.conf"
 }
