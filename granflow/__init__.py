@@ -9,3 +9,19 @@ try:
     __version__ = _metadata.version("granflow")
 except _metadata.PackageNotFoundError:  # pragma: no cover - a bare source tree
     __version__ = "0+unknown"
+
+#: The Python API (granflow/api.py), imported on first use so that ``import granflow``
+#: stays light (no numpy, no pandas): ``granflow.new``, ``granflow.Run``, ...
+_API = ("new", "Run", "Campaign", "read_dump", "DumpFrame")
+
+
+def __getattr__(name: str):
+    if name in _API:
+        from granflow import api  # the package re-exports its top layer lazily (test_layers)
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'granflow' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_API])

@@ -27,7 +27,7 @@ LAYERS = [
     ("granflow.runner", 3), ("granflow.run_checks", 3),
     ("granflow.postproc", 4),
     ("granflow.analyzers", 6), ("granflow.experiments", 6), ("granflow.campaign", 6), ("granflow.validation", 6), ("granflow.sweeps", 6),
-    ("granflow.cli", 7),
+    ("granflow.cli", 7), ("granflow.api", 7),
 ]
 #: (importer prefix, imported prefixes it must never import)
 FORBIDDEN = [
@@ -85,9 +85,15 @@ def _layer(name: str) -> int:
     return dict(LAYERS)[best]
 
 
+#: (importer, imported) edges left out: the package's __init__ re-exports the top-level
+#: API lazily (a module __getattr__ imports granflow.api on first use, never at import).
+LAZY_EXPORTS = {("granflow", "granflow.api")}
+
+
 def _graph() -> dict[str, set[str]]:
     mods = _modules()
-    return {n: _imports(n, p, set(mods)) for n, p in mods.items()}
+    return {n: {m for m in _imports(n, p, set(mods)) if (n, m) not in LAZY_EXPORTS}
+            for n, p in mods.items()}
 
 
 def test_every_module_has_a_layer():
