@@ -1,6 +1,6 @@
 """The thesis's contact model as numbers: collision time, restitution, sound speed.
 
-Linear spring–dashpot with ABSOLUTE damping (thesis §2.2.4–2.2.6, docs/physics.md §1)::
+Linear spring–dashpot with ABSOLUTE damping (thesis §2.2.4–2.2.6, docs/formulas.md §1)::
 
     F_n = k_n δ − γ_n dδ/dt                     (γ_n in kg/s, not per unit mass)
     t_c = π / sqrt(k_n/m_eff − (γ_n/(2 m_eff))²)

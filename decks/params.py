@@ -47,7 +47,7 @@ DEFAULT_DT_FRACTION = 50.0
 #: Largest accepted time step, as a fraction of t_c.
 MAX_DT_FRACTION = 10.0
 #: Explicit-integration limit of a tangential dashpot on a history contact, γ_t dt/m_t
-#: (docs/engine-notes.md: above it LIGGGHTS blows up and LAMMPS loses the friction).
+#: (docs/engines.md: above it LIGGGHTS blows up and LAMMPS loses the friction).
 MAX_TANGENTIAL_STABILITY = 2.0
 
 # --- what the engines accept, and granflow's own caps ------------------------------------

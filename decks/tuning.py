@@ -21,7 +21,7 @@ two give the same trajectories to round-off (tests/test_fast_deck.py), with rota
 averaged flow agrees within its errors (validation/dt_comparison.md, tc50-granular).
 
 Not exact, so never emitted: ``gran/hooke/history`` for the Cundall spring (its history
-update and slip rescaling are the classic ones, not ``linear_history``'s; docs/engine-notes.md:
+update and slip rescaling are the classic ones, not ``linear_history``'s; docs/engines.md:
 both lose the friction at the thesis's γ_t), and ``gran/hooke`` with several grain masses
 (polydisperse cells: m_eff varies by pair, an absolute γ cannot be written per unit m_eff).
 """
@@ -71,7 +71,7 @@ def per_unit_mass(gamma: float, m_i: float, m_j: float | None = None) -> float:
 
 #: Neighbour skin in grain diameters. Measured on bench-box (5940 grains, 1 rank, CPU time
 #: of 3 x 3000 steps, docs/performance.md): 0.05, 0.1 and 0.2 d within the ±5 % noise of
-#: each other on both engines, none measurably faster (0.5 d: 5-30 % slower, docs/engine-notes.md).
+#: each other on both engines, none measurably faster (0.5 d: 5-30 % slower, docs/engines.md).
 SKIN_D = 0.1
 #: Rebuild check every step, rebuild only when a grain moved by half the skin: never a
 #: missed contact at any dt, and checking costs < 2 % of the loop ("Neigh").

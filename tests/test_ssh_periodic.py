@@ -1,7 +1,7 @@
 """Periodic SSH cell on both engines, from the same parameter file (thesis §5.2.2, §6.3).
 
 Two small cells (1200 grains, W = 5d, L = 10d, k_n softened to 4000 N/m at the thesis e_n = 0.40 — measured
-to keep the flowing layer's shape and h, docs/engine-notes.md — at dt = t_c/50):
+to keep the flowing layer's shape and h, docs/engines.md — at dt = t_c/50):
 
 - side-wall friction μ_G/P = 0.8 at φ = 40°: the flow localises in a surface layer over a
   creeping heap (SSH regime, ξ ≫ 1);
@@ -56,7 +56,7 @@ def test_side_wall_friction_localises_the_flow(runs):
     assert r["localisation_ratio"] < 0.05, r["localisation_ratio"]
     # h (tangent method) is well below the pile depth: the thesis's h ≈ 5-6 d here.
     assert 2.0 < h < 0.4 * depth, (h, depth)
-    # Below the flowing layer V_x decays exponentially over a few d (2-3 d, docs/engine-notes.md).
+    # Below the flowing layer V_x decays exponentially over a few d (2-3 d, docs/engines.md).
     ell = r["flowing_thickness"]["creep_length_d"]
     assert ell is not None and 0.5 < ell < 8.0, ell
     # The heap is dense, with ~4-6 contacts per grain (thesis ≈ 6 at k_n = 4e4).

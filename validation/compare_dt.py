@@ -285,7 +285,7 @@ NOTES = """## What the tables say (measured 2026-12-13)
   t_c/730 (the V_x(y) heap rows: χ²/slab 40–210). This is the regularized-Coulomb dashpot
   at γ_t = 5000 kg/s, far beyond the explicit limit at all these steps (γ_t dt/m_t ≫ 1): it
   has no true static friction, and how fast the heap creeps follows dt
-  (docs/engine-notes.md). Creep and the heap's packing are not converged at any step
+  (docs/engines.md). Creep and the heap's packing are not converged at any step
   here; compare them only at equal dt (the thesis's t_c/730 for thesis numbers).
 - **The yardstick for 'within error':** the block errors are from ONE run. Two runs that
   differ only in the LAMMPS pair style (gran/hooke vs granular at t_c/50, which separate

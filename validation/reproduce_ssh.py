@@ -38,7 +38,7 @@ REFERENCES: list[tuple[str, dict[str, Any], dict[str, Any], str]] = [
      "k_n softened to 4000 N/m at the same e_n = 0.40 (γ_n rescaled; dt = t_c/50 then 3.2x longer)"),
 ]
 #: SSH-equation sweep (k_n softened to 4000 N/m at e_n = 0.40, as the tests; measured to leave h
-#: unchanged, docs/engine-notes.md).
+#: unchanged, docs/engines.md).
 SWEEP_W = (4, 6, 8)
 SWEEP_PHI = (35.0, 40.0, 45.0)
 SWEEP_BASE = {"kn": 4000.0, "e_n": 0.4, "L": "10d", "t_end": 2.5, "dump_dt": 0.02}
