@@ -255,6 +255,15 @@ def pad_slabs(values: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([values, pad])
 
 
+def _continued_edges(current: np.ndarray, edges) -> np.ndarray:
+    """``edges`` checked to continue ``current`` upwards (the same first edges, more slabs)."""
+    edges = _check_edges(edges)
+    n_old = current.size
+    if edges.size < n_old or not np.array_equal(edges[:n_old], current):
+        raise ValueError("extend: the new edges must begin with the current ones")
+    return edges
+
+
 def growing_edges(start: float, top: float, step: float) -> np.ndarray:
     """``np.arange(start, top, step)``: slab edges from ``start`` to past ``top``. For one
     ``start`` and ``step`` the edges of a lower ``top`` are the first ones of a higher
@@ -325,11 +334,7 @@ class ProfileAccumulator:
         more slabs): the new slabs start empty. A grid whose top is known only after the
         last frame grows with the frames, and every slab's sums are those of a grid made
         that tall from the start (a slab's sum does not depend on the slabs above it)."""
-        edges = _check_edges(edges)
-        n_old = self.edges.size
-        if edges.size < n_old or not np.array_equal(edges[:n_old], self.edges):
-            raise ValueError("extend: the new edges must begin with the current ones")
-        self.edges = edges
+        self.edges = edges = _continued_edges(self.edges, edges)
         self._count = pad_slabs(self._count, edges.size - 1)
         self._sums = {k: pad_slabs(v, edges.size - 1) for k, v in self._sums.items()}
         self._counts = {k: pad_slabs(v, edges.size - 1) for k, v in self._counts.items()}
@@ -548,6 +553,15 @@ def wall_pressure_profile(y_contact, f_normal, f_tangential, edges, wall_area_pe
     (μ* = μ_G/P ⟨cos α⟩). Compare p_n with :func:`hydrostatic_pressure`.
     """
     edges = _check_edges(edges)
+    y_contact, fn, ft = _contact_arrays(y_contact, f_normal, f_tangential)
+    sum_n, count = _slab_sums(y_contact, fn, edges)
+    sum_t, _ = _slab_sums(y_contact, ft, edges)
+    return _wall_stress(sum_n, sum_t, count, wall_area_per_slab, n_frames)
+
+
+def _contact_arrays(y_contact, f_normal, f_tangential):
+    """(heights, |F_n| per contact, F_t as rows) of one set of wall contacts, checked to have
+    one row per contact (:func:`wall_pressure_profile`)."""
     y_contact = np.asarray(y_contact, dtype=float).ravel()
     fn = np.asarray(f_normal, dtype=float)
     fn = np.linalg.norm(fn, axis=-1) if fn.ndim == 2 else np.abs(fn.ravel())
@@ -556,9 +570,7 @@ def wall_pressure_profile(y_contact, f_normal, f_tangential, edges, wall_area_pe
         ft = ft[:, None]
     if fn.shape != y_contact.shape or ft.shape[0] != y_contact.size:
         raise ValueError("y_contact, f_normal and f_tangential need one row per contact")
-    sum_n, count = _slab_sums(y_contact, fn, edges)
-    sum_t, _ = _slab_sums(y_contact, ft, edges)
-    return _wall_stress(sum_n, sum_t, count, wall_area_per_slab, n_frames)
+    return y_contact, fn, ft
 
 
 def _wall_stress(sum_n, sum_t, count, wall_area_per_slab, n_frames: int) -> WallStress:
@@ -589,22 +601,13 @@ class WallStressAccumulator:
         self._count = np.zeros(n, dtype=np.int64)
 
     def extend(self, edges) -> None:
-        edges = _check_edges(edges)
-        n_old = self.edges.size
-        if edges.size < n_old or not np.array_equal(edges[:n_old], self.edges):
-            raise ValueError("extend: the new edges must begin with the current ones")
-        self.edges = edges
+        self.edges = edges = _continued_edges(self.edges, edges)
         n = edges.size - 1
         self._sum_n, self._sum_t, self._count = (pad_slabs(a, n) for a in (self._sum_n, self._sum_t, self._count))
 
     def add(self, y_contact, f_normal, f_tangential) -> None:
-        y_contact = np.asarray(y_contact, dtype=float).ravel()
-        fn = np.asarray(f_normal, dtype=float)
-        fn = np.linalg.norm(fn, axis=-1) if fn.ndim == 2 else np.abs(fn.ravel())
-        ft = np.asarray(f_tangential, dtype=float)
-        if ft.ndim == 1:
-            ft = ft[:, None]
-        if fn.shape != y_contact.shape or ft.shape != (y_contact.size, self._sum_t.shape[1]):
+        y_contact, fn, ft = _contact_arrays(y_contact, f_normal, f_tangential)
+        if ft.shape[1:] != self._sum_t.shape[1:]:
             raise ValueError("y_contact, f_normal and f_tangential need one row per contact")
         k = _slab_index(y_contact, self.edges)
         inside = k >= 0
