@@ -97,17 +97,24 @@ def default_jobs(np: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(1, np))
 
 
-def run_options(campaign_dir: Path, engine: str, *, lmp: str | None = None,
-                liggghts: str | None = None, mpirun: str | None = None) -> list[str]:
-    """The ``granflow run`` options that carry a launch's ``--lmp``/``--liggghts``/
-    ``--mpirun``, checked (a ConfigError before anything starts)."""
+def configured_run_options(campaign_dir: Path, engine: str, *, lmp: str | None = None,
+                           liggghts: str | None = None, mpirun: str | None = None
+                           ) -> tuple[Any, list[str]]:
+    """(the configured engine, the ``granflow run`` options that carry a launch's
+    ``--lmp``/``--liggghts``/``--mpirun``), checked (a ConfigError before anything starts);
+    local and Slurm launches alike."""
     eng = configured(engine, lmp=lmp, liggghts=liggghts, mpirun=mpirun, campaign_dir=campaign_dir)
     out: list[str] = []
     if lmp is not None or liggghts is not None:
         out += [config_mod.EXECUTABLE_KEYS[engine][1], str(eng.executable())]
     if mpirun is not None:
         out += ["--mpirun", mpirun]
-    return out
+    return eng, out
+
+
+def run_options(campaign_dir: Path, engine: str, **choices: str | None) -> list[str]:
+    """The ``granflow run`` options of :func:`configured_run_options`."""
+    return configured_run_options(campaign_dir, engine, **choices)[1]
 
 
 def launch_local(campaign_dir: str | Path, *, jobs: int | None = None, np: int | None = None,

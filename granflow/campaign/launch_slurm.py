@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from granflow import config as config_mod
-from granflow.engines import configured
 
 from . import status as status_mod
 from . import sweep as sweep_mod
-from .slurm import (SlurmError, check_preamble, check_text, link_task_logs, sbatch,
-                    site_directives, write_array)
+from .launch_local import configured_run_options
+from .slurm import (SlurmError, check_preamble, check_text, link_task_logs, sbatch, site_directives,
+                    write_array)
 from .sweep import CampaignError
 
 #: [slurm] keys that are sbatch options
@@ -93,12 +93,8 @@ def site_options(campaign_dir: Path, engine: str, ntasks: int, *,
     except SlurmError as exc:
         raise CampaignError(str(exc)) from None
     # the engine and launcher: checked here, passed on as the options the launch was given
-    eng = configured(engine, lmp=lmp, liggghts=liggghts, mpirun=mpirun, campaign_dir=campaign_dir)
-    run_args: list[str] = []
-    if lmp is not None or liggghts is not None:
-        run_args += [config_mod.EXECUTABLE_KEYS[engine][1], str(eng.executable())]
-    if mpirun is not None:
-        run_args += ["--mpirun", mpirun]
+    eng, run_args = configured_run_options(campaign_dir, engine, lmp=lmp, liggghts=liggghts,
+                                           mpirun=mpirun)
     exports = {v: os.environ[v] for v in config_mod.ENV_VARS if os.environ.get(v)}
     prov = eng.provenance(ntasks)["engine_executable"]
     recorded = {"sbatch": directives, "preamble": preamble, "run_args": run_args,
