@@ -19,18 +19,18 @@ import json
 import os
 import re
 import shutil
-import tempfile
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import jinja2
 
+from granflow.core.io import is_cwd_or_above, shared_temp_dir
 from granflow.core.rundir import EXPERIMENT_FILE, PARAMS_FILE, RESTART_DIR, deck_name, series_name
 from granflow.engines import engine as get_engine
 
 from .engines import DEFAULT_MATERIALS, ENGINES, contact_context
-from .params import ParameterError, Params
+from .params import ParameterError, Params, check_name
 from .recipes import DUMP_COLUMNS, RECIPES
 
 TEMPLATES_DIR = Path(__file__).parent / "templates"
@@ -42,8 +42,6 @@ DUMP_FILES = {"text": DUMP_FILE, "binary": DUMP_FILE + ".bin"}
 # LAMMPS and LIGGGHTS execute `shell`, `include`, `python`, expand `$x`/`${x}` and continue
 # lines on `&`: every string that reaches a deck from outside the templates is checked
 # against one of these patterns first, so nothing from a user can end a line or add a command.
-#: An experiment name (the stem of its TOML file).
-SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 #: A file name or relative path the deck reads or writes.
 SAFE_PATH = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}(/[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}){0,7}")
 #: A choice value (``base = "rough"``, ``tangential = "coulomb"``).
@@ -102,13 +100,10 @@ def check_deck_strings(ctx: dict[str, Any]) -> None:
     """Refuse a render context whose user-reachable strings could inject engine commands.
 
     The experiment name, every file or folder name (keys ``*_file``, ``*_dir``, the mesh
-    files) and every string parameter value must match :data:`SAFE_NAME`, :data:`SAFE_PATH`
-    or :data:`SAFE_WORD`; the error names the key and the rule.
+    files) and every string parameter value must pass :func:`params.check_name` or match
+    :data:`SAFE_PATH` or :data:`SAFE_WORD`; the error names the key and the rule.
     """
-    if _unsafe(SAFE_NAME, ctx.get("experiment")):
-        raise ParameterError(
-            f"experiment name {ctx.get('experiment')!r}: must be 1-64 letters, digits, '_', '.' "
-            "or '-', starting with a letter or digit (it is written into the deck)")
+    check_name(ctx.get("experiment"))
     for key, value in ctx.items():
         if value is None:
             continue
@@ -231,17 +226,9 @@ def input_files(p: Params) -> dict[str, Any]:
     return files
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def _refuse_replacing(out: Path) -> None:
     """``--force`` replaces a granflow run directory, nothing else a user made."""
-    here = Path.cwd().resolve()
-    target = out.resolve()
-    if target == here or target in here.parents:
+    if is_cwd_or_above(out):
         raise FileExistsError(f"{out} is the current directory or one above it; refusing to "
                               "replace it (give a new run directory)")
     if not (out / PARAMS_FILE).is_file():
@@ -284,9 +271,8 @@ def write_run_dir(p: Params, engine: str, out: str | Path, *, force: bool = Fals
             replace = True
     parent = out.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.resolve().name}.", dir=parent))
+    tmp = shared_temp_dir(parent, prefix=f".{out.resolve().name}.")
     try:
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700: a group could not read it
         for name, content in files.items():
             if isinstance(content, bytes):
                 (tmp / name).write_bytes(content)

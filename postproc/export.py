@@ -36,7 +36,6 @@ import os
 import re
 import shutil
 import sys
-import tempfile
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,10 +43,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from granflow.core.io import is_cwd_or_above, shared_temp_dir
+
 from . import dump as dump_mod
 from .errors import AnalysisError
-from .vtk import (Plane, group_columns, frame_arrays, planes_mesh, points_mesh, pvd_text,
-                  stl_mesh, write_vtu)
+from .vtk import (Plane, frame_arrays, group_columns, planes_mesh, points_mesh, pvd_text, stl_mesh,
+                  write_vtu)
 
 VTK_DIR = "vtk"  # the default output folder, in a run directory or beside the dumps
 PVD_NAME = "grains.pvd"
@@ -490,19 +491,12 @@ def _feed(pool: ProcessPoolExecutor, pending: set, gz: Sequence[DumpFile], out: 
 # --------------------------------------------------------------------------------------
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def check_output(out: Path, force: bool) -> None:
     """Refuse an existing file, or a non-empty folder unless ``force`` and it holds only
     an earlier export (.vtu and .pvd files): nothing else is ever deleted."""
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise OutputExistsError(f"{out} exists and is not a folder; refusing to overwrite it")
-    here = Path.cwd().resolve()
-    if out.exists() and (out.resolve() == here or out.resolve() in here.parents):
+    if out.exists() and is_cwd_or_above(out):
         raise OutputExistsError(f"{out} is the current directory or one above it; give a new "
                                 "output folder")
     if not out.is_dir() or not any(out.iterdir()):
@@ -527,8 +521,7 @@ class _AtomicDir:
     def __enter__(self) -> Path:
         parent = self.out.parent
         parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.", suffix=".part", dir=parent))
-        os.chmod(self.tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
+        self.tmp = shared_temp_dir(parent, prefix=f".{self.out.name}.", suffix=".part")
         return self.tmp
 
     def __exit__(self, exc_type, *_) -> None:

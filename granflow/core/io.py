@@ -9,10 +9,25 @@ import tempfile
 from pathlib import Path
 
 
-def _umask() -> int:
+def umask() -> int:
+    """The process's umask (read by setting and restoring it)."""
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def shared_temp_dir(parent: str | Path, prefix: str, suffix: str = "") -> Path:
+    """A new hidden folder in ``parent`` (``tempfile.mkdtemp``) with the mode the user's
+    umask gives a folder: mkdtemp makes 0700, which a group could not read once renamed."""
+    tmp = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))
+    os.chmod(tmp, 0o777 & ~umask())
+    return tmp
+
+
+def is_cwd_or_above(path: str | Path) -> bool:
+    """Is ``path`` the current directory or one of the folders above it?"""
+    here, target = Path.cwd().resolve(), Path(path).resolve()
+    return target == here or target in here.parents
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -20,7 +35,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600: follow the user's umask
+        os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes 0600: follow the user's umask
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
