@@ -42,13 +42,14 @@ import sys
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Mapping
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Mapping
 
 from granflow import config as config_mod
 from granflow.core.errors import GranflowError, UsageError
 from granflow.core.io import atomic_write_text
+
+if TYPE_CHECKING:  # numpy only for annotations: the CLI starts without it
+    import numpy as np
 
 #: The engines granflow runs, by name.
 ENGINES = ("lammps", "liggghts")
