@@ -128,11 +128,21 @@ def check_parameter_strings(values: dict[str, Any]) -> None:
                                  "(letters, digits, '_')")
 
 
-def dump_columns(template: str, engine: str) -> list[str]:
-    """The dump columns of ``template`` on ``engine`` (:data:`recipes.DUMP_COLUMNS`)."""
+#: Atom-dump columns added beside a contact dump (``contact_dump = true``): the total force
+#: and torque each grain felt in the step, from which the coarse graining recovers the
+#: half-step velocities the step's contact forces were evaluated at
+#: (granflow.postproc.applied_forces).
+CONTACT_DUMP_ATOM_COLUMNS = ("fx", "fy", "fz", "tqx", "tqy", "tqz")
+
+
+def dump_columns(template: str, engine: str, values: dict[str, Any] | None = None) -> list[str]:
+    """The dump columns of ``template`` on ``engine`` (:data:`recipes.DUMP_COLUMNS`), and
+    :data:`CONTACT_DUMP_ATOM_COLUMNS` where ``values`` ask for a contact dump."""
     out: list[str] = []
     for col in DUMP_COLUMNS[template]:
         out += get_engine(engine).wall_force_columns(col[1]) if isinstance(col, tuple) else [col]
+    if values and values.get("contact_dump"):
+        out += list(CONTACT_DUMP_ATOM_COLUMNS)
     return out
 
 
@@ -166,7 +176,7 @@ def render(p: Params, engine: str, *, restart_file: str | None = None,
         restart_dir=RESTART_DIR,
         dimension=p.experiment.dimension,
     )
-    ctx["dump_columns"] = " ".join(dump_columns(p.experiment.template, engine))
+    ctx["dump_columns"] = " ".join(dump_columns(p.experiment.template, engine, p.values))
     check_parameter_strings(p.values)
     check_deck_strings(ctx)
     text = template.render(**ctx)

@@ -36,6 +36,7 @@ from granflow.core.rundir import CONTACT_FILE, RunDir
 
 from . import coarse_grain as cgm
 from . import rheology, steady
+from .applied_forces import CoulombLaw, Reevaluation, grain_residual, has_force_columns
 from .contacts import ContactFrame, iter_contact_frames
 from .dump import Frame, iter_frames
 from .errors import AnalysisError, load_finished_run, provenance
@@ -87,7 +88,10 @@ class CGSetup:
     (external forces), read with ``engine``; ``balance_from``: the lowest height of the
     balance check (m; default: c above the lowest grain or contact end seen, where the
     base's fixed grains, absent from the atom dump, take their reactions); ``flow_axis``:
-    the shear stress reported is σ_(flow_axis, axis) (x: σ_xy in the SSH cell)."""
+    the shear stress reported is σ_(flow_axis, axis) (x: σ_xy in the SSH cell);
+    ``reevaluate``: the run's history-free contact law, to replace the dumped contact
+    forces by those the step applied (:mod:`applied_forces`; needs f and τ in the atom
+    dump)."""
 
     area: float
     gravity: tuple[float, float, float]
@@ -101,6 +105,7 @@ class CGSetup:
     walls: tuple[str, ...] = ()
     balance_from: float | None = None
     flow_axis: int = 0
+    reevaluate: Reevaluation | None = None
 
     def __post_init__(self) -> None:
         if not self.area > 0:
@@ -138,6 +143,10 @@ class CGAccumulator:
         self.frames = np.zeros(n_blocks, dtype=np.int64)
         self.mass_sum = 0.0
         self.lowest = math.inf
+        #: Per frame, the median over grains of |f_i − Σ_j F_ij − m_i g − F_i,walls| / (m g)
+        #: with the dumped and with the forces used (:mod:`applied_forces`).
+        self.residual: dict[str, list[float]] = {"dumped": [], "used": []}
+        self.force_source: set[str] = set()
 
     def _grow(self, top: float) -> None:
         if top + self.reach <= self.edges[-1]:
@@ -168,6 +177,7 @@ class CGAccumulator:
         mass = _masses(frame, s)
         v = np.column_stack([frame["vx"], frame["vy"], frame["vz"]])
         ext = ext_y = None
+        ext_full = np.zeros((frame.natoms, 3))
         if s.walls:
             from granflow.engines import engine as get_engine
 
@@ -177,6 +187,7 @@ class CGAccumulator:
                 flag, f = eng.wall_contacts(frame, wall)
                 fs.append(np.column_stack([c[flag] for c in f]))
                 ys.append(y[flag])
+                ext_full[flag] += fs[-1]
             ext, ext_y = np.concatenate(fs), np.concatenate(ys)
         kw: dict[str, Any] = {}
         if contacts is not None and contacts.n:
@@ -187,8 +198,9 @@ class CGAccumulator:
                 raise AnalysisError(f"a contact reaches {ax} = {lowest_end:.4g} m, below the grid")
             self.lowest = min(self.lowest, lowest_end)
             self._grow(float(np.max(np.maximum(yi, yj)[known])) if known.any() else -math.inf)
+            force = self._contact_forces(frame, contacts, mass, ext_full)
             kw = dict(contact_y_i=yi[known], contact_y_j=yj[known],
-                      force=contacts.force[known], branch=contacts.branch[known])
+                      force=force[known], branch=contacts.branch[known])
         f = cgm.frame_fields(self.edges, s.kernel, s.area, y=y, mass=mass, v=v, external=ext,
                              external_y=ext_y, axis=s.axis, **kw)
         b = self.block_of(t)
@@ -197,8 +209,43 @@ class CGAccumulator:
         self.frames[b] += 1
         self.mass_sum += float(np.sum(mass))
 
+    def _contact_forces(self, frame: Frame, contacts: ContactFrame, mass: np.ndarray,
+                        external: np.ndarray) -> np.ndarray:
+        """:func:`contact_forces_of`, with each frame's grain residual of the dumped and of
+        the forces used recorded (when the atom dump has f)."""
+        s = self.setup
+        force, source = contact_forces_of(s, frame, contacts, mass)
+        self.force_source.add(source)
+        if has_force_columns(frame, torque=False):
+            scale = float(np.mean(mass)) * float(np.linalg.norm(s.gravity)) or 1.0
+            f_total = np.column_stack([frame["fx"], frame["fy"], frame["fz"]])
+
+            def residual(f) -> float:
+                r = grain_residual(frame["id"], f_total, mass, s.gravity, contacts, f, external)
+                return float(np.median(np.linalg.norm(r, axis=1))) / scale
+
+            self.residual["dumped"].append(residual(None))
+            self.residual["used"].append(self.residual["dumped"][-1] if force is contacts.force
+                                         else residual(force))
+        return force
+
     def result(self, record_head: Mapping[str, Any] | None = None) -> CGResult:
         return _conclude(self, dict(record_head or {}))
+
+
+def contact_forces_of(s: CGSetup, frame: Frame, contacts: ContactFrame, mass: np.ndarray
+                      ) -> tuple[np.ndarray, str]:
+    """(forces on i from j, where they come from): the applied ones, re-evaluated at the
+    half-step velocities (:mod:`applied_forces`), where the setup knows the run's
+    history-free law and the atom dump has f and τ; else the dumped ones."""
+    if s.reevaluate is None:
+        return contacts.force, "dumped"
+    if not has_force_columns(frame):
+        return contacts.force, ("dumped (the atom dump has no fx fy fz tqx tqy tqz: the applied "
+                                "forces cannot be re-evaluated)")
+    radius = frame["radius"] if "radius" in frame else np.full(frame.natoms, 0.5 * s.d)
+    return (s.reevaluate.forces(frame, contacts, mass, radius),
+            "applied: the run's contact law re-evaluated at the half-step velocities")
 
 
 def _masses(frame: Frame, s: CGSetup) -> np.ndarray:
@@ -236,12 +283,22 @@ class CGResult:
                 f"{r['kernel']} kernel w = {r['width_d']:.3g} d, slabs {r['slab_d']:.3g} d\n  "
                 f"momentum balance (from y = {mb['y_from_d']:.2f} d): yy residual "
                 f"{mb['yy_rel_residual']:.3g}, xy residual {mb['xy_rel_residual']:.3g}\n  "
-                f"mass: sum of rho dy A / grains' mass = {r['mass_check']:.12f}")
+                f"mass: sum of rho dy A / grains' mass = {r['mass_check']:.12f}" + _force_words(r))
 
     def json_summary(self) -> dict[str, Any]:
         """What ``granflow cg --json`` prints: the field names (errors: ``NAME_err``) and the
         record, NaN as null."""
         return _finite({"fields": [k for k in self.fields if not k.endswith("_err")], **self.record})
+
+
+def _force_words(r: Mapping[str, Any]) -> str:
+    cf = r.get("contact_forces") or {}
+    src = "; ".join(cf.get("source", [])) or "none"
+    out = f"\n  contact forces: {src}"
+    if cf.get("grain_residual_used_mg") is not None:
+        out += (f"\n  grain balance |f - sum F - m g - F_walls| (median, m g): dumped "
+                f"{cf['grain_residual_dumped_mg']:.3g}, used {cf['grain_residual_used_mg']:.3g}")
+    return out
 
 
 def _block_values(acc: CGAccumulator, which) -> tuple[dict, dict]:
@@ -344,8 +401,30 @@ def _conclude(acc: CGAccumulator, head: dict[str, Any]) -> CGResult:
         "errors": "standard error over the blocks of the window (std / sqrt(n_blocks))",
         "units": {k: FIELD_UNITS.get(k, "") for k in fields if not k.endswith("_err")},
     }
+    rec["contact_forces"] = _force_record(acc)
     rec["rheology"] = _rheology_summary(fields, s, bal_from)
     return CGResult(rec, fields, balance)
+
+
+#: A grain residual (in m g) above which the dumped contact forces are not those applied.
+FORCE_RESIDUAL_WARN = 1e-3
+
+
+def _force_record(acc: CGAccumulator) -> dict[str, Any]:
+    """Where the contact forces came from, and how well they balance the grains: the
+    median over frames of each frame's median grain residual |f_i − Σ_j F_ij − m_i g −
+    F_i,walls| in units of m g (:mod:`applied_forces`)."""
+    out: dict[str, Any] = {"source": sorted(acc.force_source)}
+    for k, v in acc.residual.items():
+        out[f"grain_residual_{k}_mg"] = float(np.median(v)) if v else None
+    used = out["grain_residual_used_mg"]
+    out["balanced"] = None if used is None else bool(used < FORCE_RESIDUAL_WARN)
+    if used is not None and used >= FORCE_RESIDUAL_WARN:
+        warnings.warn(f"the contact forces coarse-grained leave each grain unbalanced by a median "
+                      f"{used:.3g} m g: they are not the forces the steps applied (a "
+                      "velocity-dependent law evaluated at the dump's end-of-step velocities); "
+                      "the stresses are biased", stacklevel=3)
+    return out
 
 
 def _rheology_summary(f: Mapping[str, np.ndarray], s: CGSetup, y_from: float) -> dict[str, Any]:
@@ -441,8 +520,21 @@ def run_setup(run_dir: str | Path, *, width: str | float | None = None, kernel: 
     setup = CGSetup(area=float(v["L"]) * float(v["W"]), gravity=(g * math.sin(phi), -g * math.cos(phi), 0.0),
                     d=d, rho_p=m / (math.pi * d**3 / 6), kernel=cgm.Kernel(kernel, w),
                     step=None if step is None else parse_length(step, d), axis=1, mass=m,
-                    engine=rec["engine"], walls=("side_lo", "side_hi"))
+                    engine=rec["engine"], walls=("side_lo", "side_hi"), reevaluate=run_law(rec))
     return setup, rec, run
+
+
+def run_law(rec: Mapping[str, Any]) -> Reevaluation | None:
+    """The history-free contact law of a granflow run (``tangential = "coulomb"``), to
+    re-evaluate its applied contact forces; None for a history law (Cundall spring)."""
+    v, dv = rec["values"], rec["derived"]
+    if v.get("tangential", "coulomb") != "coulomb":
+        return None
+    gamma_n = v.get("gamma_n")
+    law = CoulombLaw.of_engine(rec["engine"], kn=float(v["kn"]), gamma_n=float(dv["gamma_n"] if gamma_n is None else gamma_n),
+                     gamma_t=float(v.get("gamma_t") or 0.0), mu=float(v["mu"]))
+    return Reevaluation(law, dt=float(dv["dt"]), fixed_radius=0.5 * float(v["d"]),
+                        rotation=bool(v.get("rotation", True)))
 
 
 def coarse_grain_run(run_dir: str | Path, *, width: str | float | None = None, kernel: str = "lucy",
@@ -592,6 +684,7 @@ class _YZAccumulator:
         trail = {"rho": (), "p": (3,), "K": (3, 3), "sigma_c": (3, 3), "number": ()}
         self.sums = {k: np.zeros((n_blocks,) + shape + s) for k, s in trail.items()}
         self.frames = np.zeros(n_blocks, dtype=np.int64)
+        self.force_source: set[str] = set()
 
     block_of = CGAccumulator.block_of
 
@@ -609,8 +702,10 @@ class _YZAccumulator:
             if known.any() and np.min(np.minimum(yi, yj)[known]) - s.kernel.cutoff < self.y_edges[0]:
                 raise AnalysisError(f"a contact reaches y = {np.min(np.minimum(yi, yj)[known]):.4g} m, "
                                     "below the y-z grid")
+            force, source = contact_forces_of(s, frame, contacts, _masses(frame, s))
+            self.force_source.add(source)
             kw = dict(contact_i=np.column_stack([yi, zi])[known], contact_j=np.column_stack([yj, zj])[known],
-                      force=contacts.force[known], branch=contacts.branch[known])
+                      force=force[known], branch=contacts.branch[known])
         f = cgm.frame_fields_yz(self.y_edges, self.z_edges, s.kernel, self.L, y=y, z=z,
                                 mass=_masses(frame, s), v=v, **kw)
         b = self.block_of(t)
@@ -688,6 +783,7 @@ def coarse_grain_yz_run(run_dir: str | Path, *, width: str | float | None = None
               "branch_quadrature": f"{cgm.YZ_BRANCH_POINTS}-point Gauss-Legendre along each branch "
                                    "(the 2D line integral is not separable; ~1e-4 of the exact 1D profile)",
               "walls": "no wall correction: fields within c of a wall are smoothed across it",
+              "contact_forces": {"source": sorted(acc.force_source)},
               "units": {k: FIELD_UNITS.get(k, "") for k in fields if not k.endswith("_err")}}
     return CGResult(record, fields)
 

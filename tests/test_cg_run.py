@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import warnings
 from contextlib import redirect_stdout
 
 import numpy as np
@@ -144,3 +145,34 @@ def test_yz_fields_hold_the_profiles_totals(static_run):
     with redirect_stdout(buf):
         assert cli.main(["cg", str(static_run), "--window", "0.9:1.1", "--yz", "--no-plots"]) == 0
     assert (static_run / "analysis" / "cg_yz.csv").is_file()
+
+
+#: A small cell just tilted, with the thesis's regularized Coulomb law (γ_t = 5000 kg/s:
+#: γ_t Δt / m_t ≫ 1, stuck contacts chatter): the contact dump's forces are evaluated at
+#: end-of-step velocities, the step applied those at the half-step velocities.
+CHATTER = {"phi": 30.0, "N": 300, "L": "5d", "W": "5d", "kn": 4000.0, "t_settle": 0.2, "t_end": 0.3,
+           "dump_dt": 0.05, "contact_dump": True}
+
+
+@pytest.fixture(scope="module", params=ENGINE_PARAMS)
+def chatter_run(request, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp(f"cg-chatter-{request.param}") / "run"
+    runner.ensure_run("ssh-periodic", CHATTER, request.param, run_dir, progress=False)
+    return run_dir
+
+
+@pytest.mark.engine
+def test_reevaluated_contact_forces_balance_every_grain(chatter_run):
+    """Per grain, f_i (the atom dump: what the step applied) = Σ_j F_ij + m g + F_walls.
+    With the dumped F_ij each grain is off by ~10 m g (measured 10.5-10.7 m g in a flowing
+    2400-grain cell on both engines); with F_ij re-evaluated at the half-step velocities the
+    balance is exact to the dump's precision (measured 1.6e-14 m g binary, 6e-10 m g text at
+    16 digits; bound 1e-6). The dumped side's bound, 0.1 m g, is 10^5 times the other's."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "unbalanced" warning once re-evaluated
+        r = cg.coarse_grain_run(chatter_run, window=(0.0, 1.0))
+    cf = r.record["contact_forces"]
+    assert cf["source"] == ["applied: the run's contact law re-evaluated at the half-step velocities"]
+    assert cf["grain_residual_used_mg"] < 1e-6
+    assert cf["grain_residual_dumped_mg"] > 0.1
+    assert cf["balanced"] is True

@@ -201,15 +201,22 @@ def test_empty_and_bad_engine(tmp_path):
 
 def test_contact_dump_off_leaves_the_decks_alone():
     """contact_dump = false renders what the decks rendered before the switch existed:
-    no compute or dump beyond the atom dump (the deck text differs only by the added block)."""
+    no compute or dump beyond the atom dump. contact_dump = true adds the contact dump's
+    block, the grains' force and torque as the atom dump's last columns, and full-precision
+    formats; nothing else."""
     for eng in ("lammps", "liggghts"):
         off = templater.render(P.resolve("ssh-periodic", {}, engine=eng), eng)
         on = templater.render(P.resolve("ssh-periodic", {"contact_dump": True}, engine=eng),
                               eng)
         assert "contacts.dump" not in off and "local" not in off
-        added = [ln for ln in on.splitlines() if ln not in off.splitlines()]
-        assert all(ln.startswith(("#", "compute", "dump ")) for ln in added), added
-        assert [ln for ln in on.splitlines() if ln in set(off.splitlines())] == off.splitlines()
+        atoms = [ln for ln in off.splitlines() if ln.startswith("dump            atoms")]
+        assert len(atoms) == 1
+        wide = atoms[0] + " " + " ".join(templater.CONTACT_DUMP_ATOM_COLUMNS)
+        assert wide in on.splitlines()
+        on_lines = [atoms[0] if ln == wide else ln for ln in on.splitlines()]
+        added = [ln for ln in on_lines if ln not in off.splitlines()]
+        assert all(ln.startswith(("#", "compute", "dump ", "dump_modify")) for ln in added), added
+        assert [ln for ln in on_lines if ln in set(off.splitlines())] == off.splitlines()
 
 
 # --- engines: a static packing -----------------------------------------------------------

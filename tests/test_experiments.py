@@ -70,7 +70,7 @@ def test_dump_columns_are_written_once_for_both_engines():
             p = P.resolve(name, engine=eng)
             deck = templater.render(p, eng)
             (line,) = [ln for ln in deck.splitlines() if ln.startswith("dump            atoms")]
-            columns = templater.dump_columns(p.experiment.template, eng)
+            columns = templater.dump_columns(p.experiment.template, eng, p.values)
             assert line.split()[6:] == columns, (name, eng)
             for col in recipes.DUMP_COLUMNS[p.experiment.template]:
                 if isinstance(col, tuple):
