@@ -628,13 +628,24 @@ def _run_held(run_dir: Path, rec: dict[str, Any], lock: Any, *, np: int, resume:
 
 def ensure_run(experiment: str, overrides: dict[str, Any], engine: str, run_dir: str | Path,
                *, np: int = 1, progress: bool | None = None) -> Path:
-    """``run_dir`` holding a completed run of ``experiment``: reused if it has one, else
-    (re)created from the parameters and run. For scripts that rebuild a table."""
+    """``run_dir`` holding a completed run of ``experiment``: reused if it has one with the
+    same parameters and engine, else (re)created from the parameters and run. A completed
+    run with other parameters is refused (RunError naming them), never overwritten. For
+    scripts that rebuild a table."""
     run_dir = Path(run_dir)
     previous = RunDir(run_dir).record() if run_dir.exists() else None
-    if previous and previous.get("state") == "completed":
-        return run_dir
     p = params_mod.resolve(experiment, overrides, engine=engine)
+    if previous and previous.get("state") == "completed":
+        stored = RunDir(run_dir).params()
+        theirs = {"engine": previous.get("engine"), **stored.get("values", {})}
+        ours = {"engine": engine, **json.loads(json.dumps(p.values, default=str))}
+        differ = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+        if differ:
+            shown = ", ".join(f"{k} = {theirs.get(k)!r} there, {ours.get(k)!r} asked" for k in differ[:4])
+            raise RunError(f"{run_dir} holds a completed run with other parameters ({shown}"
+                           f"{', ...' if len(differ) > 4 else ''}): use another directory or remove it",
+                           previous)
+        return run_dir
     templater.write_run_dir(p, engine, run_dir, force=True)
     t0 = time.monotonic()
     run(run_dir, np=np, progress=progress)

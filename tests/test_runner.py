@@ -116,3 +116,9 @@ def test_ensure_run_reuses_a_completed_run(tmp_path):
     assert json.loads(first)["state"] == "completed"
     assert runner.ensure_run("binary-collision", {"v0": 0.3}, "lammps", run_dir) == run_dir
     assert (run_dir / "run.json").read_text() == first  # not run again
+    # other parameters or another engine: refused, naming the difference, and left alone
+    with pytest.raises(runner.RunError, match=r"v0 = 0.3 there, 0.5 asked"):
+        runner.ensure_run("binary-collision", {"v0": 0.5}, "lammps", run_dir)
+    with pytest.raises(runner.RunError, match=r"engine = 'lammps' there, 'liggghts' asked"):
+        runner.ensure_run("binary-collision", {"v0": 0.3}, "liggghts", run_dir)
+    assert (run_dir / "run.json").read_text() == first
