@@ -97,7 +97,7 @@ reproduce: setup  ## regenerate validation/reproductions.json/.md (thesis vs our
 
 reproduce-all: reproduce-open reproduce-avalanche reproduce-ssh  ## rerun the reproductions' own commands (hours), then the table
 	$(BIN)/python -m granflow.validation.reproduce_supported --engine lammps --L 100d --work runs/reproduce-supported
-	mkdir -p runs && $(BIN)/granflow validate sound-speed sound-speed-undamped --engine lammps --json > runs/newton-checks.json
+	mkdir -p runs && $(BIN)/granflow validate sound-speed sound-speed-undamped --engine both --json > runs/newton-checks.json
 	$(BIN)/python -m granflow.validation.reproductions --newton-checks runs/newton-checks.json
 
 clean:  ## remove the virtual environment and caches

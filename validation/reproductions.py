@@ -451,20 +451,29 @@ def newton_rows(nc: dict[str, Any] | None) -> list[dict[str, Any]]:
     q = "pulse speed of a Newton column, c = d sqrt(k_n/m)"
     if nc is None:
         return [_missing("newton_c", q, "§2.3.1", (None, 0.0), "m/s", "newton_column.json",
-                         "granflow validate sound-speed sound-speed-undamped --json")]
-    by = {c["name"]: c for c in nc["checks"]}
-    damped, undamped = by["sound-speed"], by.get("sound-speed-undamped")
-    c0 = damped["expected"]
-    err = abs(damped["measured"] - undamped["measured"]) if undamped else None
-    ok = err is not None and abs(damped["measured"] - c0) <= err
+                         "granflow validate sound-speed sound-speed-undamped --engine both --json")]
+    engines = list(dict.fromkeys(c["engine"] for c in nc["checks"]))
+    by = {(c["engine"], c["name"]): c for c in nc["checks"]}
+    per, oks, errs = [], [], []
+    for eng in engines:
+        damped, undamped = by[(eng, "sound-speed")], by.get((eng, "sound-speed-undamped"))
+        err = abs(damped["measured"] - undamped["measured"]) if undamped else None
+        oks.append(err is not None and abs(damped["measured"] - damped["expected"]) <= err)
+        errs.append(err)
+        per.append(f"{eng}: {damped['measured']:.2f} m/s ({100 * damped['rel_error']:+.2f} %)"
+                   + (f", undamped {undamped['measured']:.2f} ({100 * undamped['rel_error']:+.3f} %)"
+                      if undamped else ""))
+    first = by[(engines[0], "sound-speed")]
+    c0 = first["expected"]
     p = nc["parameters"]
-    return [_row("newton_c", q + f" (e_n = {p['e_n']:g})", "§2.3.1", (c0, 0.0), damped["measured"], err,
-                 "m/s", _scale(p["N"], None, None, p["kn_N_per_m"], f"t_c/{1 / p['dt_over_tc']:.0f}"),
-                 None, damped["engine"], "reproduced" if ok else "partly",
-                 f"{damped['measured']:.2f} m/s against the analytic {c0:.2f} "
-                 f"({100 * damped['rel_error']:+.2f} %); the undamped column gives "
-                 f"{undamped['measured']:.2f} ({100 * undamped['rel_error']:+.3f} %)." if undamped else "",
-                 "the same on LIGGGHTS (granflow validate --engine both)",
+    spread = (max(by[(e, "sound-speed")]["measured"] for e in engines)
+              - min(by[(e, "sound-speed")]["measured"] for e in engines))
+    return [_row("newton_c", q + f" (e_n = {p['e_n']:g})", "§2.3.1", (c0, 0.0), first["measured"],
+                 errs[0], "m/s", _scale(p["N"], None, None, p["kn_N_per_m"], f"t_c/{1 / p['dt_over_tc']:.0f}"),
+                 None, "+".join(engines), "reproduced" if all(oks) else "partly",
+                 f"against the analytic {c0:.2f} m/s: " + "; ".join(per)
+                 + (f"; the engines differ by {spread:.1e} m/s" if len(engines) > 1 else "") + ".",
+                 "the front speed against N and e_n (sweeps/newton-column-en-N.toml)",
                  error_kind="|c(e_n) − c(γ_n = 0)|: c does not depend on γ_n, so their difference "
                             "bounds the estimator's bias on a damped front")]
 
@@ -753,7 +762,7 @@ def store_newton_checks(checks_file: str | Path, folder: str | Path = HERE) -> P
     checks = json.loads(Path(checks_file).read_text())["checks"]
     out = Path(folder) / "newton_column.json"
     atomic_write_text(out, json.dumps(
-        {"command": "granflow validate sound-speed sound-speed-undamped --engine lammps --json",
+        {"command": "granflow validate sound-speed sound-speed-undamped --engine both --json",
          "parameters": NEWTON_PARAMETERS, "checks": checks}, indent=2) + "\n")
     return out
 
