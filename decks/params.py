@@ -167,6 +167,9 @@ SPECS: dict[str, Spec] = {
     # 2D supported (Leidenfrost) flows (thesis ch. 7)
     "h0": _pos("m", "initial plug thickness: round(h0 L/d^2) grains, h0/d layers once compacted",
                "length"),
+    "start": Spec("choice", "", "start configuration of the supported cell: a square lattice whose "
+                  "lowest row is out of step with the base, or grains placed at random (random "
+                  "sequential addition at a 2D packing fraction of 0.45)", choices=("lattice", "random")),
     "polydispersity": Spec("float", "", "half-width of the uniform size spread, d(1 ± p)",
                            0.0, False, 0.5, True),
     "size_classes": Spec("int", "", "number of discrete grain sizes spanning d(1 ± p)", 1.0,

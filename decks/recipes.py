@@ -399,6 +399,10 @@ def supported_periodic(p: Params) -> dict[str, Any]:
     y = np.concatenate([np.full(n_low, y_first), y_first + (1 + site // nx) * a]) + \
         rng.uniform(-jitter, jitter, n)
     x = np.mod(x, L)
+    if p.values.get("start", "lattice") == "random":
+        sizes = np.asarray(diam)[types - 1]
+        x, y = random_loose_start(sizes, L, 0.5 * d + 0.5 * d_max + SUPPORTED_RANDOM_GAP * d, rng)
+        ny = math.ceil((float(y.max()) - y_first) / a) + 1
     area = np.pi / 4 * np.array(diam) ** 2
     sigma = n * m / float(np.dot(counts, area))  # areal density, kg/m^2: mean mass = m
     masses = sigma * area
@@ -446,6 +450,45 @@ def supported_periodic(p: Params) -> dict[str, Any]:
 
 
 RECIPES["supported_periodic"] = supported_periodic
+
+#: ``start = "random"``: the 2D packing fraction of the random start, below random sequential
+#: addition's jamming (≈ 0.547), and the gap (in d) left above the base grains' tops.
+SUPPORTED_RANDOM_FILL = 0.45
+SUPPORTED_RANDOM_GAP = 0.05
+#: Random sequential addition gives up after this many tries for one grain.
+SUPPORTED_RANDOM_TRIES = 20000
+
+
+def random_loose_start(sizes, L: float, y_low: float, rng) -> tuple[Any, Any]:
+    """Discs of diameters ``sizes`` placed one by one (largest first) at uniformly random
+    positions in a band x ∈ [0, L) (periodic) × [y_low, y_low + H], each kept only if it
+    overlaps no disc already placed (random sequential addition); H = Σ(π d²/4) /
+    (SUPPORTED_RANDOM_FILL L). Returns (x, y) in the order of ``sizes``. A loose, isotropic
+    start with no lattice in step or out of step with the base."""
+    import numpy as np
+
+    sizes = np.asarray(sizes, dtype=float)
+    height = float(np.sum(np.pi / 4 * sizes**2)) / (SUPPORTED_RANDOM_FILL * L)
+    x, y = np.full(sizes.size, np.nan), np.full(sizes.size, np.nan)
+    placed: list[int] = []
+    for i in np.argsort(-sizes, kind="stable"):
+        r = 0.5 * sizes[i]
+        for _ in range(SUPPORTED_RANDOM_TRIES):
+            xi = rng.uniform(0.0, L)
+            yi = rng.uniform(y_low + r, y_low + height - r)
+            if placed:
+                dx = np.abs(x[placed] - xi)
+                dx = np.minimum(dx, L - dx)
+                if np.any(dx**2 + (y[placed] - yi) ** 2 < (0.5 * sizes[placed] + r) ** 2):
+                    continue
+            x[i], y[i] = xi, yi
+            placed.append(int(i))
+            break
+        else:
+            raise ParameterError(f"start = random: no room for grain {len(placed) + 1} of {sizes.size} "
+                                 f"after {SUPPORTED_RANDOM_TRIES} tries (packing fraction "
+                                 f"{SUPPORTED_RANDOM_FILL}); use start = lattice")
+    return x, y
 
 
 #: Open channel (§5.2.1): thickness of the jet's insertion slab, in grain diameters.

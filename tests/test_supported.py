@@ -168,7 +168,35 @@ def test_recipe_masses_and_sizes():
     assert xy[:, 1].min() > 0.5 * 0.004 + 0.5 * 0.0048
 
 
+def test_random_start_places_every_grain_without_overlap_at_the_loose_fill():
+    from granflow.decks.recipes import SUPPORTED_RANDOM_FILL, supported_periodic
+
+    p = P.resolve("supported-periodic", {"start": "random"})
+    plan = supported_periodic(p)
+    lattice = supported_periodic(P.resolve("supported-periodic"))
+    assert len(plan["grains"]) == 750 and plan["classes"] == lattice["classes"]
+    types = np.array([t for t, _, _ in plan["grains"]])
+    diam = np.array([c["d"] for c in plan["classes"]])[types - 1]
+    xy = np.array([(x, y) for _, x, y in plan["grains"]])
+    assert np.all((xy[:, 0] >= 0) & (xy[:, 0] < p["L"]))
+    dx = xy[:, None, 0] - xy[None, :, 0]
+    dx -= p["L"] * np.round(dx / p["L"])
+    gap = np.hypot(dx, xy[:, None, 1] - xy[None, :, 1]) - 0.5 * (diam[:, None] + diam[None, :])
+    np.fill_diagonal(gap, np.inf)
+    assert gap.min() >= 0.0                                   # no overlap, periodic in x
+    assert np.all(xy[:, 1] - 0.5 * diam > 0.5 * 0.004)       # clear of the base grains' tops
+    band = (xy[:, 1] + 0.5 * diam).max() - (xy[:, 1] - 0.5 * diam).min()
+    fill = np.sum(np.pi / 4 * diam**2) / (band * p["L"])
+    # the band they fill is at most H = area / (fill L), so the fill over it is at least the target
+    assert SUPPORTED_RANDOM_FILL <= fill < SUPPORTED_RANDOM_FILL * 1.05
+    assert plan["box"][3] > xy[:, 1].max()                   # the box holds them
+    a = _atoms(templater.render(p, "lammps"))
+    assert a == _atoms(templater.render(P.resolve("supported-periodic", {"start": "random"},
+                                                  engine="liggghts"), "liggghts"))
+
+
 @pytest.mark.parametrize("override, match", [
+    ({"start": "loose"}, "start = 'loose': must be one of lattice, random"),
     ({"polydispersity": 0.5}, "polydispersity must be < 0.5"),
     ({"size_classes": 0}, "size_classes must be >= 1"),
     ({"nu_c": 1.0}, "nu_c must be < 1"),
