@@ -33,6 +33,8 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from granflow.core.io import atomic_write_text
 
 HERE = Path(__file__).parent
@@ -316,7 +318,8 @@ def supported_rows(su: dict[str, Any] | None, start: dict[str, Any] | None = Non
     cmd = "python -m granflow.validation.reproduce_supported --engine lammps --L 100d"
     rows = []
     runs = {r["mu_micro"]: r for r in (su or {}).get("runs", [])}
-    started = {r["mu_micro"]: r for r in (start or {}).get("runs", [])}
+    started = {r["mu_micro"]: r for r in (start or {}).get("runs", []) if r.get("start", "lattice") == "lattice"}
+    random_start = {r["mu_micro"]: r for r in (start or {}).get("runs", []) if r.get("start") == "random"}
     for id_, mu, th in specs:
         q = f"μ_eff = −(1/mg) dE_c/dD, supported periodic cell, μ_micro = {mu:g}"
         r = runs.get(mu)
@@ -366,6 +369,18 @@ def supported_rows(su: dict[str, Any] | None, start: dict[str, Any] | None = Non
                         f"{br['fraction_in_hollows']:.0%} in hollows, {br['grains_per_frame']:.0f} grains "
                         f"over {s_['base_grains']} base grains), T_x at the base "
                         f"{s_['T_x_base_m2_per_s2']:.2g} m²/s².")
+            rs_ = random_start.get(mu)
+            if rs_ is not None:
+                br = rs_["bottom_row"]
+                why += (f" From a random loose start (start = random: random sequential addition at a 2D "
+                        f"packing of 0.45, no lattice at all): {rs_['regime']}, μ_eff = {rs_['mu_eff']:.4f} ± "
+                        f"{rs_['mu_eff_err_block']:.1g}, ν ≈ {rs_['nu_plug']:.2f}, bottom row at median height "
+                        f"{br['height_median_d']:.2f} (r + d/2), {br['fraction_in_hollows']:.0%} in hollows, "
+                        f"T_x at the base {rs_['T_x_base_m2_per_s2']:.2g} m²/s²"
+                        + (": the raft forms from any start, so it is this model's behaviour at this μ_micro."
+                           if rs_["regime"] == "dense" else "."))
+                nxt = ("a tangential law that dissipates at μ_micro = 0 (the thesis's code may damp sliding "
+                       "without a Coulomb cap), compared through the bottom row and T_x at the base")
         rows.append(_row(id_, q, "§7.3.2 Fig. 7.13", th, f["mu_eff"], err, "", scale, r["wall_time_s"],
                          su["engine"], status, why, nxt, error_kind=kind,
                          mu_eff_err_fit=f["mu_eff_err"]))
@@ -704,16 +719,18 @@ def store_supported_start(run_dirs: list[str], folder: str | Path = HERE) -> Pat
             "fit_window_s": [f["window"]["t_start_s"], f["window"]["t_end_s"]],
             "bottom_row": r["bottom_row"], "T_x_base_m2_per_s2": r["profiles_at"]["T_x_base_m2_per_s2"],
             "nu_plug": r["profiles_at"]["nu_plug"], "wall_time_s": r["run"]["wall_time_s"],
-            "lattice": " x ".join(map(str, lattice)),
-            "lowest_row": f"{n_low} grains {a_low / pr['d']:.3g} d apart",
+            "start": v.get("start", "lattice"), "t_end": t_end,
+            "lattice": " x ".join(map(str, lattice)) if v.get("start", "lattice") == "lattice" else None,
+            "lowest_row": (f"{n_low} grains {a_low / pr['d']:.3g} d apart"
+                           if v.get("start", "lattice") == "lattice" else None),
             "base_grains": max(1, round(r["L_d"] / 1.25)), "engine": r["engine"]})
-    runs.sort(key=lambda x: x["mu_micro"])
+    runs.sort(key=lambda x: (x["start"], x["mu_micro"]))
     out = Path(folder) / "supported_start.json"
     atomic_write_text(out, json.dumps(
-        {"what": "supported cell from a start lattice incommensurate with the base",
+        {"what": "supported cell from a start lattice incommensurate with the base, and from a random start",
          "commands": [f"granflow new supported-periodic -o RUN --set mu={x['mu_micro']:g} --set v0="
-                      f"{x['v0']:g} --set L={x['L_d']:g}d --set h0=30d --set t_end=2.0; granflow run RUN"
-                      for x in runs],
+                      f"{x['v0']:g} --set L={x['L_d']:g}d --set h0=30d --set t_end={x['t_end']:g} --set start={x['start']}; "
+                      "granflow run RUN" for x in runs],
          "runs": runs}, indent=2) + "\n")
     return out
 
@@ -721,13 +738,21 @@ def store_supported_start(run_dirs: list[str], folder: str | Path = HERE) -> Pat
 def store_periodic_start(run_dirs: list[str], folder: str | Path = HERE) -> Path:
     """Summarise analysed ``ssh-periodic`` runs that differ in their start procedure as
     ``periodic_start.json``: Q with its blocking error, Q's drift over the window, h, ν0."""
+    from granflow.core.rundir import RunDir
+    from granflow.postproc.series import read_series
+
     runs = []
     for rd in run_dirs:
         r = json.loads((Path(rd) / "analysis" / "analysis.json").read_text())
         v, fr, w = r["parameters"], r["flow_rate"], r["steady_window"]
         pf = r.get("packing_fit") or {}
+        series = read_series(Path(rd), float(RunDir(rd).params()["derived"]["dt"]))
+        t, q = np.asarray(series.time), np.asarray(series["vxsum"]) / float(v["L"])
+        inw = (t >= w["t_start_s"]) & (t <= w["t_end_s"])
+        drift = float(np.polyfit(t[inw], q[inw], 1)[0] / q[inw].mean()) if inw.sum() > 2 else None
         runs.append({"run": str(rd), "init": v["init"], "Q": fr["Q_particles_per_s"],
                      "Q_err_block": fr.get("Q_err_block"), "Q_err_converged": fr.get("Q_err_converged"),
+                     "Q_drift_rel_per_s": drift, "window_length_s": w["t_end_s"] - w["t_start_s"],
                      "h_d": r["flowing_thickness"]["h_d"], "h_err_block_d": r["flowing_thickness"].get("h_err_block_d"),
                      "nu0": pf.get("nu0"), "lambda_over_W": pf.get("lambda_over_W"),
                      "window_s": [w["t_start_s"], w["t_end_s"]], "N": r["N"],
@@ -740,7 +765,7 @@ def store_periodic_start(run_dirs: list[str], folder: str | Path = HERE) -> Path
               "command": (f"granflow new ssh-periodic -o RUN --set W={v['W'] / d:g}d --set L={v['L'] / d:g}d "
                           f"--set N={runs[0]['N']} --set phi={v['phi']:g} --set kn={v['kn']:g} "
                           + ("--set gamma_n=1.0 " if v["kn"] == 40000.0 else "--set e_n=0.4 ")
-                          + "--set init=INIT --set t_end=3.0 --set dump_dt=0.02; granflow run RUN; "
+                          + f"--set init=INIT --set t_end={v['t_end']:g} --set dump_dt=0.02; granflow run RUN; "
                           "granflow analyze RUN --steady-tol 0.15"),
               "runs": runs}
     out = Path(folder) / "periodic_start.json"
