@@ -135,11 +135,11 @@ def analyse(run_dir: Path) -> dict[str, Any]:
     ssh_periodic.write_analysis(a, run_dir, plots=False)
     r = a.record
     w = r["steady_window"]
-    cg_ok = None
+    cg_ok, cg_forces = None, None
     try:
         c = cg.coarse_grain_run(run_dir, window=(w["t_start_s"], w["t_end_s"]))
         cg.write_cg(c, RunDir(run_dir).analysis_dir, plots=False)
-        cg_ok = True
+        cg_ok, cg_forces = True, c.record.get("contact_forces")
     except (AnalysisError, ValueError) as exc:
         cg_ok = f"cg failed: {exc}"
     v = r["parameters"]
@@ -157,7 +157,8 @@ def analyse(run_dir: Path) -> dict[str, Any]:
             "nu0": (r["packing_fit"] or {}).get("nu0"), "lambda_over_W": (r["packing_fit"] or {}).get("lambda_over_W"),
             "y_base_d": fl["y_base_d"], "tangent_fit_range_d": fl["fit_range_d"],
             "interfaces": {k: fl["interfaces"][k] for k in DEFINITIONS if k in fl["interfaces"]},
-            "v_gas_m_per_s": fl["interfaces"]["definitions"]["v_gas_m_per_s"], "cg": cg_ok}
+            "v_gas_m_per_s": fl["interfaces"]["definitions"]["v_gas_m_per_s"], "cg": cg_ok,
+            "cg_contact_forces": cg_forces}
 
 
 def ssh_fits(runs: list[dict[str, Any]], n_draws: int = 2000, seed: int = 1) -> dict[str, Any]:
@@ -331,12 +332,23 @@ def table_rows(res: dict[str, Any]) -> list[dict[str, Any]]:
             "§5.1.6 (μ_i of the SSH equation)", (None, None), ms, mse, scale, wall, eng, "partly",
             f"μ_s = {ms:.3f} ± {mse:.3f} from {mi['n_points']} local (I, μ) points (I > {I_MIN:g}), "
             f"μ_2 = {fit.get('mu_2', float('nan')):.3f}, I0 = {fit.get('I0', float('nan')):.3f}; against the "
-            f"SSH equation's {cmp}. The thesis gives no μ(I); the sweep uses the regularized Coulomb "
-            "friction, whose dumped tangential forces miss the σ_xy balance by ~25 % (reproduce_rheology's "
-            "control), so μ_s carries that bias.",
-            "the sweep with tangential = spring (the forces the step applied) and the balance residuals per run",
+            f"SSH equation's {cmp}. The thesis gives no μ(I). " + _forces_words(res["runs"]),
+            "μ(I) from wider cells (W = 20d) and the thesis's k_n = 4e4 N/m",
             error_kind="fit standard error of μ(I) over the points (their block errors as weights)"))
     return rows
+
+
+def _forces_words(runs: list[dict[str, Any]]) -> str:
+    """How the contact forces of the sweep's coarse graining were obtained."""
+    cf = [r.get("cg_contact_forces") or {} for r in runs]
+    used = [c.get("grain_residual_used_mg") for c in cf]
+    if cf and all(u is not None and c.get("balanced") for u, c in zip(used, cf)):
+        dumped = [c["grain_residual_dumped_mg"] for c in cf]
+        return (f"Contact forces re-evaluated at the half-step velocities: median grain residual "
+                f"{max(used):.1g} m g, against {min(dumped):.2g}-{max(dumped):.2g} m g with the dumped ones.")
+    return ("The contact forces are the dumped ones, evaluated at end-of-step velocities: with the "
+            "regularized Coulomb law they are not the applied ones and σ_xy, hence μ_s, comes out low "
+            "(rerun the sweep: its decks now dump f and τ for the re-evaluation).")
 
 
 def figure(res: dict[str, Any], path: Path) -> None:
