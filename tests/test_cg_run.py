@@ -6,6 +6,7 @@ import io
 import json
 import warnings
 from contextlib import redirect_stdout
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -89,11 +90,14 @@ STATIC = {"phi": 0.0, "N": 200, "L": "5d", "W": "5d", "kn": 4000.0, "tangential"
           "gamma_t": 0.0, "t_end": 1.0, "dump_dt": 0.5, "dump_format": "text", "contact_dump": True}
 
 
+def _ssh_run(tmp_path_factory, tag: str, engine: str, values: dict) -> Path:
+    run_dir = tmp_path_factory.mktemp(f"cg-{tag}-{engine}") / "run"
+    return runner.ensure_run("ssh-periodic", values, engine, run_dir, progress=False)
+
+
 @pytest.fixture(scope="module", params=ENGINE_PARAMS)
 def static_run(request, tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp(f"cg-{request.param}") / "static"
-    runner.ensure_run("ssh-periodic", STATIC, request.param, run_dir, progress=False)
-    return run_dir
+    return _ssh_run(tmp_path_factory, "static", request.param, STATIC)
 
 
 @pytest.mark.engine
@@ -156,9 +160,7 @@ CHATTER = {"phi": 30.0, "N": 300, "L": "5d", "W": "5d", "kn": 4000.0, "t_settle"
 
 @pytest.fixture(scope="module", params=ENGINE_PARAMS)
 def chatter_run(request, tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp(f"cg-chatter-{request.param}") / "run"
-    runner.ensure_run("ssh-periodic", CHATTER, request.param, run_dir, progress=False)
-    return run_dir
+    return _ssh_run(tmp_path_factory, "chatter", request.param, CHATTER)
 
 
 @pytest.mark.engine

@@ -172,6 +172,15 @@ def _scale_ssh(a: dict[str, Any]) -> dict[str, Any]:
     return _scale(a["N"], round(v["L"] / v["d"], 2), round(v["W"] / v["d"], 2), v["kn"], dv["dt"])
 
 
+def _raft_words(run: dict[str, Any]) -> str:
+    """μ_eff, the plug's ν, the bottom row and T_x at the base of a supported_start.json run."""
+    br = run["bottom_row"]
+    return (f"μ_eff = {run['mu_eff']:.4f} ± {run['mu_eff_err_block']:.1g} (block error), ν ≈ {run['nu_plug']:.2f}; "
+            f"its bottom row at median height {br['height_median_d']:.2f} (r + d/2), "
+            f"{br['fraction_in_hollows']:.0%} in hollows, {br['grains_per_frame']:.0f} grains over "
+            f"{run['base_grains']} base grains; T_x at the base {run['T_x_base_m2_per_s2']:.2g} m²/s²")
+
+
 def periodic_rows(sp: dict[str, Any] | None, dtc: dict[str, Any] | None,
                   starts: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     rows = []
@@ -358,25 +367,15 @@ def supported_rows(su: dict[str, Any] | None, start: dict[str, Any] | None = Non
                    "compare the bottom row (postproc.supported_periodic.bottom_row) and T_x at the base")
             s_ = started.get(mu)
             if s_ is not None:
-                br = s_["bottom_row"]
                 why += (f" Not the commensurate start (the earlier lattice had the base's 1.25 d pitch at "
                         f"L = 25 d, 81 columns over 80 at 100 d): from a start whose lowest row is "
                         f"incommensurate with the base ({s_['lowest_row']} over {s_['base_grains']} base "
                         f"grains, L = {s_['L_d']:g} d, validation/supported_start.json) "
-                        f"μ_eff = {s_['mu_eff']:.4f} ± {s_['mu_eff_err_block']:.1g} (block error), the same "
-                        f"raft (ν ≈ {s_['nu_plug']:.2f}); its bottom row rides "
-                        f"on the crests (median height {br['height_median_d']:.2f} (r + d/2), "
-                        f"{br['fraction_in_hollows']:.0%} in hollows, {br['grains_per_frame']:.0f} grains "
-                        f"over {s_['base_grains']} base grains), T_x at the base "
-                        f"{s_['T_x_base_m2_per_s2']:.2g} m²/s².")
+                        + _raft_words(s_) + ".")
             rs_ = random_start.get(mu)
             if rs_ is not None:
-                br = rs_["bottom_row"]
-                why += (f" From a random loose start (start = random: random sequential addition at a 2D "
-                        f"packing of 0.45, no lattice at all): {rs_['regime']}, μ_eff = {rs_['mu_eff']:.4f} ± "
-                        f"{rs_['mu_eff_err_block']:.1g}, ν ≈ {rs_['nu_plug']:.2f}, bottom row at median height "
-                        f"{br['height_median_d']:.2f} (r + d/2), {br['fraction_in_hollows']:.0%} in hollows, "
-                        f"T_x at the base {rs_['T_x_base_m2_per_s2']:.2g} m²/s²"
+                why += (" From a random loose start (start = random: random sequential addition at a 2D "
+                        f"packing of 0.45, no lattice at all): {rs_['regime']}, " + _raft_words(rs_)
                         + (": the raft forms from any start, so it is this model's behaviour at this μ_micro."
                            if rs_["regime"] == "dense" else "."))
                 nxt = ("a tangential law that dissipates at μ_micro = 0 (the thesis's code may damp sliding "
