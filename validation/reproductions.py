@@ -204,10 +204,22 @@ def periodic_rows(sp: dict[str, Any] | None, dtc: dict[str, Any] | None,
                            f"{100 * max(diffs):.0f} % from t_c/50 to t_c/730, far less than +23 %.")
         pf = a["packing_fit"]
         screen = ""
+        long_flat = False
         for st in (starts or {}).get("screens", []):
             rs = st["runs"]
             qs = [r["Q"] for r in rs]
             spread = (max(qs) - min(qs)) / (sum(qs) / len(qs))
+            flat = [r for r in rs if r.get("Q_drift_rel_per_s") is not None]
+            if len(rs) == 1 and flat:
+                r = flat[0]
+                screen += (f" One long run ({st['scale']}, {r['init']}): Q = {r['Q']:.0f} ± {r['Q_err_block']:.0f} "
+                           f"over a {r['window_length_s']:.1f} s window, Q(t) drifting {100 * r['Q_drift_rel_per_s']:+.1f} %/s "
+                           f"({100 * r['Q_drift_rel_per_s'] * r['window_length_s']:+.1f} % over the window)"
+                           + (": flat within 5 % over any 2 s, so the excess is not a slow transient"
+                              if abs(r["Q_drift_rel_per_s"]) * 2.0 <= 0.05 else "")
+                           + f", {100 * (r['Q'] / 9400 - 1):+.0f} % from 9400.")
+                long_flat |= abs(r["Q_drift_rel_per_s"]) * 2.0 <= 0.05 and r["window_length_s"] >= 2.0
+                continue
             screen += (f" The three starts in a scaled cell ({st['scale']}): Q = "
                       + ", ".join(f"{r['Q']:.0f} ± {r['Q_err_block']:.0f} ({r['init']})" for r in rs)
                       + f", a spread of {spread:.0%}"
@@ -228,13 +240,16 @@ def periodic_rows(sp: dict[str, Any] | None, dtc: dict[str, Any] | None,
             f"({crit.split('flow rate Q: ')[-1].split(';')[0]}).{screen} The lead left: a looser heap "
             f"than the thesis's (ν0 = {pf['nu0']:.3f}, λ/W = {pf['lambda_over_W']:.2f}, against 0.631 "
             "and ≈ 1), i.e. the contact law or packing, untested.",
-            ("the start procedures and L ruled out (periodic_start.json): the heap's packing ν(y) and "
-             "the tangential contact law (k_t, γ_t, the Coulomb cap) against the thesis's, at 58–60°, "
-             if starts else
-             "Q with each of the three start procedures of §5.2.2 (lattice with velocity, lattice at "
-             "rest, settled then tilted), ")
-            + "run until Q(t) is flat within 5 % (no drift) over a window ≥ 2 s, with the blocking "
-            "error (sweeps/thesis-scale/ssh-periodic-W5-59deg.toml)",
+            ("the start procedures, L and a slow transient ruled out (periodic_start.json): the heap's "
+             "packing ν(y) and the tangential contact law (k_t, γ_t, the Coulomb cap) against the "
+             "thesis's, at 58–60° (sweeps/thesis-scale/ssh-periodic-W5-59deg.toml)" if long_flat else
+             ("the start procedures and L ruled out (periodic_start.json): the heap's packing ν(y) and "
+              "the tangential contact law (k_t, γ_t, the Coulomb cap) against the thesis's, at 58–60°, "
+              if starts else
+              "Q with each of the three start procedures of §5.2.2 (lattice with velocity, lattice at "
+              "rest, settled then tilted), ")
+             + "run until Q(t) is flat within 5 % (no drift) over a window ≥ 2 s, with the blocking "
+             "error (sweeps/thesis-scale/ssh-periodic-W5-59deg.toml)"),
             error_kind="blocking over Q(t)" if qe else
             "none: the run predates the time-correlated (block) errors"))
     w20 = _ref(sp, "W20-phi45") if sp else None
