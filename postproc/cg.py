@@ -291,6 +291,13 @@ class CGResult:
         return _finite({"fields": [k for k in self.fields if not k.endswith("_err")], **self.record})
 
 
+def _chi2(residual, err) -> float:
+    """mean((residual/err)²) over the edges with a positive error (NaN if none)."""
+    r, e = np.asarray(residual, dtype=float), np.asarray(err, dtype=float)
+    ok = np.isfinite(r) & np.isfinite(e) & (e > 0)
+    return float(np.mean((r[ok] / e[ok]) ** 2)) if ok.any() else float("nan")
+
+
 def _force_words(r: Mapping[str, Any]) -> str:
     cf = r.get("contact_forces") or {}
     src = "; ".join(cf.get("source", [])) or "none"
@@ -346,6 +353,7 @@ def _derived(acc: CGAccumulator, bal_from: float):
         for k, a in enumerate(_AXES):
             out[f"_bal_stress_{a}"] = bal.stress[:, k]
             out[f"_bal_predicted_{a}"] = bal.predicted[:, k]
+            out[f"_bal_diff_{a}"] = bal.stress[:, k] - bal.predicted[:, k]
         return out
 
     return which, flow
@@ -381,6 +389,9 @@ def _conclude(acc: CGAccumulator, head: dict[str, Any]) -> CGResult:
         balance[f"sigma_{a}{ax}"] = mean[f"_bal_stress_{a}"][bk]
         balance[f"sigma_{a}{ax}_err"] = err[f"_bal_stress_{a}"][bk]
         balance[f"predicted_{a}{ax}"] = mean[f"_bal_predicted_{a}"][bk]
+        # measured − predicted with ITS block error: both sides come from the same frames
+        balance[f"residual_{a}{ax}"] = mean[f"_bal_diff_{a}"][bk]
+        balance[f"residual_{a}{ax}_err"] = err[f"_bal_diff_{a}"][bk]
     mass_check = float(np.sum(mean["rho"]) * s.slab * s.area / (acc.mass_sum / nf))
     rec = {
         **head,
@@ -393,6 +404,10 @@ def _conclude(acc: CGAccumulator, head: dict[str, Any]) -> CGResult:
         "momentum_balance": {
             "yy_rel_residual": float(mean["_res_normal"]), "yy_rel_residual_err": float(err["_res_normal"]),
             "xy_rel_residual": float(mean["_res_shear"]), "xy_rel_residual_err": float(err["_res_shear"]),
+            "yy_chi2_per_edge": _chi2(balance[f"residual_{ax}{ax}"], balance[f"residual_{ax}{ax}_err"]),
+            "xy_chi2_per_edge": _chi2(balance[f"residual_{fa}{ax}"], balance[f"residual_{fa}{ax}_err"]),
+            "chi2_note": ("mean over the checked edges of (measured - predicted)^2 / its block error^2: "
+                          "~1 when the residual is noise (edges are correlated, so only a guide)"),
             "y_from_m": bal_from, "y_from_d": bal_from / s.d,
             "form": (f"sigma_a{ax}(y) = -int_y^top (rho g_a + b_a) dy' at slab edges, a = {ax} "
                      f"('yy') and {fa} ('xy'); rms(measured - predicted) / rms(predicted)"),
