@@ -29,29 +29,36 @@ import numpy as np
 from granflow import runner
 from granflow.core.io import atomic_write_text
 from granflow.core.rundir import RunDir
-from granflow.postproc import cg, cg_plots, fits, ssh_periodic
+from granflow.postproc import cg, cg_plots, fits, friction_depth, ssh_periodic
 from granflow.postproc.errors import AnalysisError
 
 HERE = Path(__file__).parent
 
 #: The sweep: slopes at one width. k_n softened to 4000 N/m at e_n = 0.40 (as the SSH sweep
 #: of reproduce_ssh; measured to leave h unchanged, docs/engines.md); a 20d-long cell with a
-#: shallow pile (≈ 14 d) and frames every 0.01 s: the σ_xy balance in the heap is a small
-#: difference of large terms, and its noise falls as 1/√(L · frames) and grows with depth.
+#: shallow pile (≈ 14 d), 12 s, frames every 0.01 s (≈ 1100 in the steady window): the σ_xy
+#: balance in the heap is a small difference of large terms, and its noise falls as
+#: 1/√(L · window) and grows with depth (4 s left 0.05–0.28 of rms residual, 12 s 0.03–0.17).
 SWEEP_PHI = (36.0, 40.0, 44.0)
-BASE: dict[str, Any] = {"W": "5d", "L": "20d", "N": 1600, "kn": 4000.0, "e_n": 0.4, "t_end": 4.0,
+BASE: dict[str, Any] = {"W": "5d", "L": "20d", "N": 1600, "kn": 4000.0, "e_n": 0.4, "t_end": 12.0,
                         "dump_dt": 0.01, "dump_format": "text", "contact_dump": True, "steady_tol": 0.15}
 #: The balance control: the same cell at 40° with the Cundall spring (static friction; γ_t = 0),
-#: whose dumped forces are the ones the step applied. The regularized Coulomb law of the sweep
-#: (the thesis's) recomputes them at the dump from end-of-step velocities, which for stuck
-#: contacts flips the tangential force: measured σ_xy then misses the balance by ~25 %.
+#: whose dumped forces are (nearly) the ones the step applied. The sweep's law, the thesis's
+#: regularized Coulomb one, is re-evaluated at the half-step velocities by the coarse graining
+#: (postproc/applied_forces.py): the engines' contact dumps evaluate it at end-of-step
+#: velocities, which for stuck contacts (γ_t Δt/m_t ≫ 1) is not the force the step applied,
+#: and σ_xy from the dumped forces misses the balance by ~25 %.
 CONTROL: dict[str, Any] = {"phi": 40.0, "tangential": "spring", "gamma_t": 0.0}
 #: --quick: a smoke test of the whole chain (minutes; numbers not meaningful).
 QUICK: dict[str, Any] = {"L": "5d", "N": 300, "t_end": 1.0, "dump_dt": 0.02}
+#: μ_s "reproduces" μ_i only against a μ_i known to this error (a ±0.15 μ_i agrees with anything).
+MU_I_SHARP = 0.05
 #: Points of the μ(I) fit: dense slabs of the flowing layer (cg.campaign_mu_of_I) with I above this.
 I_MIN = 1e-2
-#: Status thresholds of the balance rows: "a few percent" and a looser "partly".
+#: Status thresholds of the balance rows: "a few percent" and a looser "partly"; a residual
+#: whose mean (measured − predicted)²/error² over the edges stays below CHI2_NOISE is noise.
 CLOSES, PARTLY = 0.05, 0.15
+CHI2_NOISE = 2.0
 
 
 def _run(phi: float, base: dict[str, Any], engine: str, work: Path, np_: int, name: str | None = None,
@@ -85,6 +92,30 @@ def _wall_friction(a: ssh_periodic.SSHAnalysis) -> dict[str, Any]:
     return out
 
 
+def _annex_b(a: ssh_periodic.SSHAnalysis, c: cg.CGResult) -> dict[str, Any]:
+    """Annex B's effective friction μ_eff(s) = tan φ − σ_μ(s)/W (eqs. 7–8, with the measured
+    ν(y) and wall ratio μ_τ(y) = the side walls' |⟨F_t⟩|/⟨F_n⟩ per slab) against the
+    coarse-grained μ_eff = σ_xy/σ_yy, in the flowing layer (free surface to h below it), and
+    the annex's isotropy assumption σ_zz/σ_yy = 1 there."""
+    r, p, f = a.record, a.profiles_y, c.fields
+    v = r["parameters"]
+    d, W = float(v["d"]), float(v["W"])
+    y_surface = float(r["free_surface_d"]) * d
+    y_bottom = float(r["flowing_thickness"]["y_base_d"]) * d
+    mu_tau = np.interp(f["y_m"], np.asarray(p["y_m"], dtype=float),
+                       np.nan_to_num(np.asarray(p["mu_star"], dtype=float)), left=0.0, right=0.0)
+    try:
+        cmp = friction_depth.compare(f["y_m"], f["nu"], f["mu"], f["sigma_yy"], f["sigma_zz"], mu_tau,
+                                     y_surface=y_surface, y_bottom=y_bottom,
+                                     tan_phi=math.tan(math.radians(float(v["phi"]))), W=W)
+    except ValueError as exc:
+        return {"error": str(exc)}
+    return {**cmp.summary(), "depth_d": [float(cmp.s.min() / d), float(cmp.s.max() / d)],
+            "profile": {"s_d": (cmp.s / d).tolist(), "mu_measured": cmp.mu_measured.tolist(),
+                        "mu_annex_b": cmp.mu_predicted.tolist(), "mu_tau": cmp.mu_tau.tolist(),
+                        "sigma_zz_over_sigma_yy": cmp.isotropy.tolist()}}
+
+
 def _run_record(rd: Path, a: ssh_periodic.SSHAnalysis, c: cg.CGResult, t_wall: float) -> dict[str, Any]:
     r, cr = a.record, c.record
     v = r["parameters"]
@@ -99,6 +130,7 @@ def _run_record(rd: Path, a: ssh_periodic.SSHAnalysis, c: cg.CGResult, t_wall: f
         **_wall_friction(a),
         "momentum_balance": cr["momentum_balance"], "rheology": cr["rheology"],
         "mass_check": cr["mass_check"], "balance_offset": _offsets(c),
+        "contact_forces": cr.get("contact_forces"), "annex_b": _annex_b(a, c),
         "scale": {"grains": r["N"], "L": float(v["L"]) / float(v["d"]), "W": float(v["W"]) / float(v["d"]),
                   "kn": float(v["kn"]), "dt": float(params["derived"]["dt"])},
         "wall_time_s": float(run.get("wall_time_s") or 0.0), "analysis_time_s": round(t_wall, 1),
@@ -138,16 +170,23 @@ def _ssh_equation(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _reference_ssh() -> dict[str, Any] | None:
-    """μ_i, μ_w of the repository's SSH-equation sweep (validation/ssh_periodic.json: the
-    same contact model over W = 4-8d), if it is there."""
-    path = HERE / "ssh_periodic.json"
+    """μ_i, μ_w of the repository's SSH-equation sweep over widths (validation/ssh_equation.json:
+    W = 4-12 d x φ = 36, 40, 44°, the same contact model) for each definition of the free
+    surface, if it is there."""
+    path = HERE / "ssh_equation.json"
     try:
-        s = json.loads(path.read_text())["sweep"]["ssh_equation"]
+        fits_by = json.loads(path.read_text())["ssh_equation"]
     except (OSError, KeyError, TypeError, ValueError):
         return None
-    return {"mu_i": s["mu_i"], "mu_i_err": s["mu_i_err"], "mu_w": s["mu_w"], "mu_w_err": s["mu_w_err"],
-            "n": s.get("n"), "source": "validation/ssh_periodic.json (make reproduce-ssh: W = 4, 6, 8 d x "
-            "phi = 35, 40, 45 deg, same k_n, e_n, mu)"}
+    return {"by_definition": {k: {"mu_i": f["mu_i"], "mu_i_err": f["mu_i_err"], "mu_w": f["mu_w"],
+                                  "mu_w_err": f["mu_w_err"], "label": f.get("label", k)}
+                              for k, f in fits_by.items() if isinstance(f, dict) and "mu_i" in f},
+            "source": "validation/ssh_equation.json (make reproduce-ssh-equation: W = 4, 6, 8, 12 d x "
+                      "phi = 36, 40, 44 deg, same k_n, e_n, mu)"}
+
+
+def _agrees(x: float, ex: float, y: float, ey: float) -> bool:
+    return abs(x - y) <= 2 * math.hypot(ex, ey)
 
 
 def _heap_words(heap: list[float], mu_s: float) -> str:
@@ -181,34 +220,42 @@ def _rows(runs: list[dict[str, Any]], mui: dict[str, Any], fit: dict[str, Any] |
         off = [r["balance_offset"][key] for r in runs]
         biased = [abs(o["mean_offset_Pa"]) > 3 * o["mean_block_error_Pa"] for o in off]
         offs = ", ".join(f"{o['mean_offset_Pa']:+.1f} Pa (block error {o['mean_block_error_Pa']:.1f} Pa)" for o in off)
-        sweep_txt = (f"The regularized-Coulomb sweep (phi = {phis} deg, the thesis's tangential law): {per}; "
-                     f"mean measured - predicted sigma_{key}: {offs}"
-                     + (": a bias, many block errors, not noise (a 20d-long cell and ~4x the frames left "
-                        "sigma_xy where a 1200-grain 10d cell had it, 0.12-0.24). The same cell with the Cundall "
-                        "spring closes (above), so the bias comes with the regularized Coulomb law: its dumped "
-                        "forces are recomputed from end-of-step velocities, which for stuck contacts at "
-                        "gamma_t dt/m >> 1 are not the forces the step applied (the likely cause, not yet "
-                        "isolated)." if any(biased) else "."))
+        used = [(r.get("contact_forces") or {}).get("grain_residual_used_mg") for r in runs]
+        dumped = [(r.get("contact_forces") or {}).get("grain_residual_dumped_mg") for r in runs]
+        forces_txt = ("contact forces re-evaluated at the half-step velocities (the engines' contact dumps "
+                      "evaluate the regularized Coulomb law at end-of-step velocities): median grain "
+                      f"residual |f - sum F - m g - F_walls| {max(u for u in used if u is not None):.1g} m g "
+                      f"against {min(x for x in dumped if x is not None):.3g}-{max(x for x in dumped if x is not None):.3g} "
+                      "m g with the dumped forces" if all(u is not None for u in used) else
+                      "contact forces as dumped (the atom dumps have no f, tau: not re-evaluated)")
+        chi2 = [r["momentum_balance"].get(f"{key}_chi2_per_edge") for r in runs]
+        noise = all(c is not None and c <= CHI2_NOISE for c in chi2)
+        worst = int(np.argmax(vals))
+        v, e = vals[worst], errs[worst]
+        st = _status(max(vals))
+        if st != "reproduced" and noise:
+            st = "partly"
+        why = (f"worst run of the regularized-Coulomb sweep (the thesis's tangential law; phi = {phis} deg, "
+               f"{forces_txt}): {per}; mean measured - predicted sigma_{key}: {offs}; (measured - "
+               f"predicted)^2 over its own block error^2, mean over the edges: "
+               + ", ".join(f"{c:.2f}" for c in chi2 if c is not None)
+               + (f": every run's residual is within its statistical error (<= {CHI2_NOISE:g})"
+                  + ("; the rms misses of more than a few percent come from the creeping heap's noise, "
+                     "which a longer window lowers (4 s of frames gave 0.05-0.28 for sigma_xy)"
+                     if max(vals) > CLOSES else "") if noise else
+                  ": the residual exceeds its statistical error in at least one run")
+               + ("; a mean offset of several block errors in at least one run" if any(biased) else "") + ".")
         row_scale, row_wall = scale, wall
         if ctrl is not None:
-            v, e = ctrl["momentum_balance"][comp], ctrl["momentum_balance"][f"{comp}_err"]
-            st = _status(v)
-            row_scale, row_wall = ctrl["scale"], round(ctrl["wall_time_s"], 1)
-            why = (f"the control cell (phi = {ctrl['phi_deg']:g} deg, tangential = spring, gamma_t = 0: static "
-                   f"friction, dumped forces = applied forces; W = {scale['W']:g}d, L = {scale['L']:g}d, "
-                   f"{ctrl['frames']} frames of its steady window): {v:.4f} +- {e:.4f} "
-                   f"(std over 5 blocks / sqrt 5). " + sweep_txt)
-        else:
-            worst = int(np.argmax(vals))
-            v, e, st = vals[worst], errs[worst], _status(max(vals))
-            why = "worst run of the sweep; no control run. " + sweep_txt
+            cv, ce = ctrl["momentum_balance"][comp], ctrl["momentum_balance"][f"{comp}_err"]
+            why += (f" Control cell (phi = {ctrl['phi_deg']:g} deg, tangential = spring, gamma_t = 0, "
+                    f"{ctrl['frames']} frames): {cv:.4f} +- {ce:.4f}.")
         rows.append({
             "id": f"rheology_balance_{key}", "quantity": quantity, "thesis_section": section,
             # the target: no residual, to "a few percent" (the thesis has no number for it)
             "thesis": {"value": 0.0, "error": CLOSES}, "measured": v, "error": e, "unit": "",
             "scale": row_scale, "wall_time_s": row_wall, "engine": engine, "status": st, "why": why,
-            "next_check": ("dump the forces the regularized-Coulomb step applied (not recomputed) and "
-                           "close the balance with the thesis's law too; the same at k_n = 4e4 N/m"),
+            "next_check": "the same balance at the thesis's k_n = 4e4 N/m and in a cell of W = 10d",
             "how": how})
     mu_star = [r["mu_star_flowing"] for r in runs if r.get("mu_star_flowing") is not None]
     heap = [r["rheology"].get("mu_min") for r in runs if r["rheology"].get("mu_min") is not None]
@@ -216,22 +263,82 @@ def _rows(runs: list[dict[str, Any]], mui: dict[str, Any], fit: dict[str, Any] |
         ms = f"{np.mean(mu_star):.3f} (runs {', '.join(f'{x:.3f}' for x in mu_star)})" if mu_star else "not measured"
         ssh_txt = (f"the sweep's own SSH-equation fit: {mui['why']}" if mui.get("fit") else
                    f"no SSH-equation fit ({mui.get('why')})")
-        ref_txt = (f"; the W = 4-8d SSH sweep gives mu_i = {ref['mu_i']:.3f} +- {ref['mu_i_err']:.3f}, "
-                   f"mu_w = {ref['mu_w']:.3f} +- {ref['mu_w_err']:.3f}" if ref else "")
-        cmp_ok = bool(mui.get("meaningful")) and abs(fit["mu_s"] - mui["fit"]["mu_i"]) <= 2 * math.hypot(
-            fit["mu_s_err"], mui["fit"]["mu_i_err"])
+        ref_txt, cmp_ok = "", False
+        if ref:
+            parts = []
+            for k, f in ref["by_definition"].items():
+                ok = _agrees(fit["mu_s"], fit["mu_s_err"], f["mu_i"], f["mu_i_err"])
+                cmp_ok |= ok and k.startswith("thesis") and f["mu_i_err"] <= MU_I_SHARP
+                parts.append(f"{f['label']}: {f['mu_i']:.2f} +- {f['mu_i_err']:.2f}"
+                             + (" (agrees within 2 sigma)" if ok else ""))
+            ref_txt = "; mu_i of the SSH equation over W = 4-12 d, by free-surface definition: " + "; ".join(parts)
         rows.insert(0, {
             "id": "rheology_mu_s", "quantity": "mu_s of mu(I) fitted to the flowing layers' local (I, mu) points",
             "thesis_section": "§5.1.6 (mu_i of the SSH equation)", "thesis": {"value": None, "error": None},
             "measured": fit["mu_s"], "error": fit["mu_s_err"], "unit": "", "scale": scale, "wall_time_s": wall,
             "engine": engine, "status": "reproduced" if cmp_ok else "partly",
-            "why": (f"{n_pts} points (I > {I_MIN:g}) from {len(runs)} runs (phi = {phis} deg): mu_2 = "
+            # no μ(I) in the thesis: the comparison is with this code's own SSH-equation fits
+            "why": (f"{n_pts} points (I > {I_MIN:g}) from {len(runs)} runs (phi = {phis} deg; contact forces "
+                    "re-evaluated at the half-step velocities: the dumped ones, at end-of-step velocities, "
+                    "made sigma_xy small and gave mu_s = 0.368): mu_2 = "
                     f"{fit['mu_2']:.3f} +- {fit['mu_2_err']:.3f}, I0 = {fit['I0']:.3g} +- {fit['I0_err']:.2g}, "
                     f"chi2_red = {fit['chi2_red']:.2f}. Wall friction in the flowing layer mu* = {ms}; "
                     f"{ssh_txt}{ref_txt}." + _heap_words(heap, fit["mu_s"])),
-            "next_check": "the same slopes at W = 10d and 20d with contact_dump = true: mu_i from the SSH "
-                          "equation over several widths against mu_s",
+            "next_check": "mu(I) from cells of W = 10d and 20d (with contact_dump = true), where the walls' "
+                          "share of the shear falls: does mu_s move?",
             "how": how})
+    rows += _annex_b_rows(runs, scale, wall, engine, how)
+    return rows
+
+
+#: Annex B, Fig. 3 (W/d = 5, μ = 0.8): the wall ratio μ_τ the annex infers from eq. 13.
+ANNEX_B_MU_TAU_W5 = 0.18
+
+
+def _annex_b_rows(runs: list[dict[str, Any]], scale: dict[str, Any], wall: float, engine: str,
+                  how: str) -> list[dict[str, Any]]:
+    ab = [(r, r.get("annex_b") or {}) for r in runs]
+    ab = [(r, x) for r, x in ab if "rms_difference" in x]
+    if not ab:
+        return []
+    rms = [x["rms_difference"] for _, x in ab]
+    mean = [x["mean_difference"] for _, x in ab]
+    iso = [x["isotropy_mean"] for _, x in ab]
+    per = ", ".join(f"phi = {r['phi_deg']:g}: rms {x['rms_difference']:.3f}, mean {x['mean_difference']:+.3f}, "
+                    f"sigma_zz/sigma_yy {x['isotropy_min']:.2f}-{x['isotropy_max']:.2f}" for r, x in ab)
+    worst = int(np.argmax(rms))
+    mu_tau = [x["mu_tau_mean"] for _, x in ab]
+    rows = [{
+        "id": "rheology_annex_b_mu_eff",
+        "quantity": "rms of measured mu_eff = sigma_xy/sigma_yy minus Annex B's tan phi - sigma_mu/W (eqs. 7-8) "
+                    "in the flowing layer",
+        "thesis_section": "Annex B (Louge et al. 2005), eqs. 7-8",
+        "thesis": {"value": 0.0, "error": CLOSES}, "measured": rms[worst], "error": None, "unit": "",
+        "scale": scale, "wall_time_s": wall, "engine": engine,
+        "status": _status(max(rms)),
+        "why": (f"worst run; the annex's force balance with the measured nu(y) and wall ratio mu_tau(y) "
+                f"(side walls' |<F_t>|/<F_n> per slab) against the coarse-grained mu_eff: {per}. The annex "
+                f"assumes sigma_zz = sigma_yy (measured mean {np.mean(iso):.2f}) and no Janssen effect."),
+        "next_check": "the annex's terms one by one against the measured ones: the walls' shear "
+                      "2 mu_tau tau_zz/W against b_x, tau_ss against rho_p g cos phi int nu (Janssen), the "
+                      "ballistic layer's weight; then W = 10d",
+        "how": how}]
+    mt = float(np.mean(mu_tau))
+    rows.append({
+        "id": "annex_b_mu_tau_W5",
+        "quantity": "wall stress ratio mu_tau in the flowing layer at W = 5d, mu = 0.8",
+        "thesis_section": "Annex B, Fig. 3",
+        "thesis": {"value": ANNEX_B_MU_TAU_W5, "error": None},
+        "measured": mt, "error": float(np.std(mu_tau)) if len(mu_tau) > 1 else None, "unit": "",
+        "scale": scale, "wall_time_s": wall, "engine": engine,
+        "status": "reproduced" if abs(mt - ANNEX_B_MU_TAU_W5) <= 0.05 else "not reproduced",
+        "why": (f"measured directly, mean of the runs ({', '.join(f'{x:.3f}' for x in mu_tau)}; spread as the "
+                f"error), against the {ANNEX_B_MU_TAU_W5} the annex infers from its eq. 13 (h mu_w / l with "
+                "gross slip at the walls): the annex's value is an inference through that model, ours the "
+                "walls' forces themselves"),
+        "next_check": "eq. 13 evaluated with this sweep's own h, mu_w and l (lambda of the nu(y) fit), to "
+                      "tell the model's inference from the walls' measured ratio",
+        "how": how})
     return rows
 
 
@@ -284,7 +391,9 @@ def main(argv: list[str] | None = None) -> int:
         tag = "" if mui["meaningful"] else " — one W: not meaningful"
         bands[f"SSH equation μ_i, this sweep{tag}"] = (mui["fit"]["mu_i"], mui["fit"]["mu_i_err"])
     if ref:
-        bands["SSH equation μ_i, W = 4–8d sweep"] = (ref["mu_i"], ref["mu_i_err"])
+        for k, f in ref["by_definition"].items():
+            if k.startswith("thesis"):
+                bands[f"SSH equation μ_i, W = 4–12d, {f['label']}"] = (f["mu_i"], f["mu_i_err"])
     labels = {str(rd): f"φ = {r['phi_deg']:g}°, h/W = {r['h_over_W']:.2f}" for rd, r in zip(dirs, runs)}
     fig = cg_plots.mu_of_I_figure({**pts, "run_labels": labels}, Path(f"{out}_mu_of_I.png"), bands=bands,
                                   title=f"μ(I), periodic SSH cells W = {runs[0]['W_d']:g}d, L = {runs[0]['L_d']:g}d "
