@@ -65,6 +65,9 @@ K_SIGMA = 3.0
 #: The paper's first bands ("shortly after the rotation starts" in a 160 cm drum; tens of
 #: rotations in its Fig. 1a, 3): rotations a run should reach before "no bands" means anything.
 ROTATIONS_FOR_BANDS = 50
+#: The rough drum wall's cost per rotation over the smooth one's: its ~2950 glued wall grains
+#: beside the bed's 3544 (an estimate from the grain count, not measured).
+ROUGH_COST = 1.8
 THESIS = "Annex A (Europhys. Lett. 68, 522 (2004))"
 
 
@@ -148,6 +151,11 @@ class DrumRun:
     @property
     def wall_time_s(self) -> float:
         return float(self.record.get("wall_time_s") or 0.0)
+
+    @property
+    def label(self) -> str:
+        """The engine and the run's length: tells two runs of one engine apart."""
+        return f"{self.engine} ({self.rotations[-1]:.0f} rot)"
 
     def rotation_wall_s(self) -> float:
         """Wall time per rotation of the rotation phase (the run's wall time prorated by
@@ -251,7 +259,7 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
     longest = max(runs, key=lambda r: r.rotations[-1])
 
     # radial segregation
-    onsets = {r.engine: core_onset(r.rotations, r.result.series["radial_index"]) for r in runs}
+    onsets = {r.label: core_onset(r.rotations, r.result.series["radial_index"]) for r in runs}
     vals = [o["onset_rotations"] for o in onsets.values() if o["onset_rotations"] is not None]
     frame_rot = float(np.median(np.diff(longest.rotations)))
     ok = len(vals) == len(runs) and max(vals) <= 3.0
@@ -276,6 +284,8 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
     per_rot = longest.rotation_wall_s()
     need_h = ROTATIONS_FOR_BANDS * per_rot / 3600
     appeared = bands["final_S"] + bands["final_L"] > 0
+    long_enough = n_rot >= ROTATIONS_FOR_BANDS
+    rough_hours = ROUGH_COST * ROTATIONS_FOR_BANDS * per_rot / 3600
     out.append(_row(
         "drum_bands_appear", "Delta_seg plateau and axial bands after the run", {
             "value": 1.0, "error": None, "text": "bands appear and coarsen over tens of rotations (Fig. 1a: Delta_seg -> ~1, pure bands)"},
@@ -284,9 +294,19 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
          f"(last {seg['plateau_frames']} frames) against {seg['mixed_baseline']:.3f} for a random mixture of the same "
          f"N_s in {longest.result.record['slices']['count']} slices; {bands['final_S']} S- and {bands['final_L']} "
          f"L-bands at the end, {bands['merge_events']} merging events. "
-         + ("" if appeared else f"Too few rotations at this scale: the paper's bands take tens of rotations "
-            f"and this drum turned {n_rot:.0f}.")),
-        (f"{ROTATIONS_FOR_BANDS} rotations of the same drum ({longest.engine}, one rank: measured {per_rot:.0f} s "
+         + ("" if appeared else
+            (f"No bands in {n_rot:.0f} rotations of this scaled drum, where the paper's appear within tens; "
+             "Delta_seg stays above the random mixture because the slices next to the end walls lose small "
+             "grains (drum_end_wall_S_bands) while the middle gains them: one broad S-rich zone, no band "
+             "pattern. Not tested as causes: the slipping smooth wall (the bed turns at ~0.73 Omega, "
+             "drum_wall_speed) and the drum's size (R = 20 R_S, l = 100 R_S)." if long_enough else
+             f"Too few rotations to tell: the paper's bands take tens of rotations and this drum turned "
+             f"{n_rot:.0f}."))),
+        (f"the rough drum wall (drum_wall = rough: the bed turns at ~0.98 Omega) for {ROTATIONS_FOR_BANDS} "
+         f"rotations of the same drum (~{rough_hours:.1f} h on one rank, {ROUGH_COST:g}x the smooth drum's "
+         f"{per_rot:.0f} s per rotation, an estimate), then the paper's drum (sweeps/thesis-scale/drum-A.toml)"
+         if long_enough else
+         f"{ROTATIONS_FOR_BANDS} rotations of the same drum ({longest.engine}, one rank: measured {per_rot:.0f} s "
          f"wall per rotation -> {need_h:.1f} h): granflow new drum --set t_end={ROTATIONS_FOR_BANDS / float(longest.values['rotation_rate']):g}"
          f" --set start_from={longest.values.get('start_from') or 'RUN/settled.data'}"),
         how, rotations=n_rot, wall_s_per_rotation=per_rot, bands_final=bands["final"]))
@@ -301,11 +321,11 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
         tail = max(1, int(math.ceil(drum.PLATEAU_FRACTION * m["n_small"].shape[0])))
         fb = r.result.record["bands"]["final"]
         s_ends = bool(fb) and fb[0]["kind"] == "S" and fb[-1]["kind"] == "S"
-        ends[r.engine] = {"z_left_first": float(zs["left"][:3].mean()), "z_right_first": float(zs["right"][:3].mean()),
+        ends[r.label] = {"z_left_first": float(zs["left"][:3].mean()), "z_right_first": float(zs["right"][:3].mean()),
                           "z_left_last": float(zs["left"][-tail:].mean()), "z_right_last": float(zs["right"][-tail:].mean()),
                           "S_bands_at_both_ends": s_ends}
-        e = ends[r.engine]
-        txt.append(f"{r.engine}: left {e['z_left_first']:+.1f} -> {e['z_left_last']:+.1f}, right "
+        e = ends[r.label]
+        txt.append(f"{r.label}: left {e['z_left_first']:+.1f} -> {e['z_left_last']:+.1f}, right "
                    f"{e['z_right_first']:+.1f} -> {e['z_right_last']:+.1f} sigma")
     allz = [min(e["z_left_last"], e["z_right_last"]) for e in ends.values()]
     grew = all(min(e["z_left_last"] - e["z_left_first"], e["z_right_last"] - e["z_right_first"]) > 0 for e in ends.values())
@@ -316,10 +336,16 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
             "value": None, "error": None, "text": "the bands next to the walls are always S-bands"},
         float(np.mean(allz)), 1.0, "binomial sigma", runs, st,
         (f"z = (n_s - N_s w/l)/sqrt(N_s w/l) at each end, first 3 frames -> last {drum.PLATEAU_FRACTION:g} of the "
-         f"frames: {'; '.join(txt)}; measured = the mean over engines of the smaller end's late z (error: 1, "
-         f"one binomial sigma a frame). No band pattern at the end of either run, so no S-band at the walls"
+         f"frames: {'; '.join(txt)}; measured = the mean over the runs of the smaller end's late z (error: 1, "
+         "one binomial sigma a frame). "
+         + "No band pattern at the end of any run, so no S-band at the walls"
+         + (f"; the longest run's ends are short of small grains (late z {ends[longest.label]['z_left_last']:+.1f} and "
+            f"{ends[longest.label]['z_right_last']:+.1f} sigma), the opposite of the paper's S-bands"
+            if max(ends[longest.label]["z_left_last"], ends[longest.label]["z_right_last"]) < -1.0 else "")
          if st != "reproduced" else "S-bands at both end walls in every run's last frame"),
-        "the same z and the first/last band's kind in the 50-rotation run of drum_bands_appear",
+        ("the end walls' friction and roughness (the paper's end walls are not described here: ours are flat "
+         "with the drum wall's mu_SW, mu_LW) and the packing next to a flat wall in the poured bed, in the "
+         "rough-wall run of drum_bands_appear"),
         how, per_engine=ends))
 
     # oscillations with species-dependent friction
@@ -344,14 +370,13 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
         w = _wall_ratios(r)
         later = w[r.rotations[:w.size] >= 0.5] if w.size == r.rotations.size else w[5:]
         m_, se = time_mean(later)
-        ws[r.engine] = {"ratio": m_, "ratio_se": se, "first_frames": [_fmt(x) for x in w[1:4]],
+        ws[r.label] = {"ratio": m_, "ratio_se": se, "first_frames": [_fmt(x) for x in w[1:4]],
                         "wall_speed_bed_m_s": R * omega * m_}
     ratios = [v["ratio"] for v in ws.values()]
     out.append(_row(
         "drum_wall_speed", "speed of the bed at the drum wall against the wall speed R Omega", {
             "value": R * omega, "error": 0.0, "text": "the bed is carried by the frictional drum wall (R Omega)"},
-        R * omega * float(np.mean(ratios)), R * omega * float(np.hypot(*[v["ratio_se"] for v in ws.values()]) / len(ws)
-                                                                if len(ws) > 1 else next(iter(ws.values()))["ratio_se"]),
+        R * omega * float(np.mean(ratios)), R * omega * float(np.sqrt(np.sum(np.square([v["ratio_se"] for v in ws.values()]))) / len(ws)),
         "m/s", runs, "partly",
         (f"R Omega = {R * omega:.4f} m/s. The wall turns at R Omega in both engines (the settled bed follows it as a "
          f"solid body in the first frames: tests/test_drum_deck.py, 0.9-1.05; here Omega_bed/Omega = "
