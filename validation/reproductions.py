@@ -451,8 +451,8 @@ def avalanche_rows(av: dict[str, Any] | None, av_long: dict[str, Any] | None = N
                         + "; ".join(reasons) + ".",
                         "a plane long enough that no grain reaches its end (runout_capped false in "
                         "every run), N up to ≥ 20 000 (sweeps/thesis-scale/avalanche-N.toml), α and β "
-                        "against ln N beside Figs. 7.17–7.19; the thesis's I = (2/5) m d² (four times a "
-                        "solid disc of this code's (2/5) m R²) needs a per-grain moment of inertia, which "
+                        "against ln N beside Figs. 7.17–7.19; the thesis's I = (2/5) m d² (four times the "
+                        "solid-sphere (2/5) m R² used here) needs a per-grain moment of inertia, which "
                         "neither engine's nve/sphere takes (untried route: LAMMPS fix rigid/small with "
                         "per-body inertia from an infile)",
                         runout_capped=capped, error_kind="none: one seed per N" if err is None
