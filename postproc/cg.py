@@ -421,8 +421,10 @@ def _conclude(acc: CGAccumulator, head: dict[str, Any]) -> CGResult:
     return CGResult(rec, fields, balance)
 
 
-#: A grain residual (in m g) above which the dumped contact forces are not those applied.
-FORCE_RESIDUAL_WARN = 1e-3
+#: A median grain residual (in m g) above which the contact forces are taken not to be
+#: those applied: the Cundall spring's dumped forces leave 0.012 m g (their damping at
+#: end-of-step velocities, a 0.3 % balance), the regularized Coulomb law's 6–16 m g.
+FORCE_RESIDUAL_WARN = 0.1
 
 
 def _force_record(acc: CGAccumulator) -> dict[str, Any]:
@@ -545,9 +547,9 @@ def run_law(rec: Mapping[str, Any]) -> Reevaluation | None:
     v, dv = rec["values"], rec["derived"]
     if v.get("tangential", "coulomb") != "coulomb":
         return None
-    gamma_n = v.get("gamma_n")
-    law = CoulombLaw.of_engine(rec["engine"], kn=float(v["kn"]), gamma_n=float(dv["gamma_n"] if gamma_n is None else gamma_n),
-                     gamma_t=float(v.get("gamma_t") or 0.0), mu=float(v["mu"]))
+    gamma_n = float(dv["gamma_n"] if v.get("gamma_n") is None else v["gamma_n"])
+    law = CoulombLaw.of_engine(rec["engine"], kn=float(v["kn"]), gamma_n=gamma_n,
+                               gamma_t=float(v.get("gamma_t") or 0.0), mu=float(v["mu"]))
     return Reevaluation(law, dt=float(dv["dt"]), fixed_radius=0.5 * float(v["d"]),
                         rotation=bool(v.get("rotation", True)))
 
