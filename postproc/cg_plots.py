@@ -125,7 +125,7 @@ def mu_of_I_figure(points: Mapping[str, Sequence], path: Path, *,
             ax.set_ylim(bottom=0.0)  # a reference below 0 stays in the legend, not the frame
         ax.set_xlabel("I = γ̇ d / √(P/ρ_p)")
         ax.set_ylabel("μ = |σ_xy| / σ_yy")
-        ax.legend(fontsize=6.5, loc="upper left")
+        ax.legend(fontsize=6.5, loc="lower right", framealpha=0.9)
         if title:
             ax.set_title(title, fontsize=9)
         p = plots.save(fig, path)

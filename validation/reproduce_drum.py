@@ -285,6 +285,14 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
     need_h = ROTATIONS_FOR_BANDS * per_rot / 3600
     appeared = bands["final_S"] + bands["final_L"] > 0
     long_enough = n_rot >= ROTATIONS_FOR_BANDS
+    rough_txt = ""
+    for r in runs:
+        if r.values.get("drum_wall") == "rough" and r is not longest:
+            sg, bd = r.result.record["segregation"], r.result.record["bands"]
+            rough_txt += (f" The rough-wall drum ({r.label}, {r.grains} bed grains, "
+                          f"{r.rotation_wall_s():.0f} s a rotation): Delta_seg plateau {sg['plateau']:.3f} +- "
+                          f"{sg['plateau_std']:.3f} against {sg['mixed_baseline']:.3f} random, {bd['final_S']} S- and "
+                          f"{bd['final_L']} L-bands at the end.")
     rough_hours = ROUGH_COST * ROTATIONS_FOR_BANDS * per_rot / 3600
     out.append(_row(
         "drum_bands_appear", "Delta_seg plateau and axial bands after the run", {
@@ -301,7 +309,7 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
              "pattern. Not tested as causes: the slipping smooth wall (the bed turns at ~0.73 Omega, "
              "drum_wall_speed) and the drum's size (R = 20 R_S, l = 100 R_S)." if long_enough else
              f"Too few rotations to tell: the paper's bands take tens of rotations and this drum turned "
-             f"{n_rot:.0f}."))),
+             f"{n_rot:.0f}.")) + rough_txt),
         (f"the rough drum wall (drum_wall = rough: the bed turns at ~0.98 Omega) for {ROTATIONS_FOR_BANDS} "
          f"rotations of the same drum (~{rough_hours:.1f} h on one rank, {ROUGH_COST:g}x the smooth drum's "
          f"{per_rot:.0f} s per rotation, an estimate), then the paper's drum (sweeps/thesis-scale/drum-A.toml)"

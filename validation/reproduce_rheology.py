@@ -387,9 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     if mu_star:
         bands["wall friction μ* (flowing layer, mean ± spread of runs)"] = (
             float(np.mean(mu_star)), float(np.std(mu_star)) if len(mu_star) > 1 else 0.0)
-    if mui.get("fit"):
-        tag = "" if mui["meaningful"] else " — one W: not meaningful"
-        bands[f"SSH equation μ_i, this sweep{tag}"] = (mui["fit"]["mu_i"], mui["fit"]["mu_i_err"])
+    if mui.get("fit") and mui["meaningful"]:  # one width's extrapolation is no μ_i: not drawn
+        bands["SSH equation μ_i, this sweep"] = (mui["fit"]["mu_i"], mui["fit"]["mu_i_err"])
     if ref:
         for k, f in ref["by_definition"].items():
             if k.startswith("thesis"):
