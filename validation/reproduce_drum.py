@@ -1,5 +1,5 @@
 """Reproduce the rotating drum of the thesis's Annex A (Taberlet, Losert & Richard,
-Europhys. Lett. 68, 522 (2004)) at the scale of this machine (issue 14).
+Europhys. Lett. 68, 522 (2004)) at the scale of this machine.
 
 Runs (or, with ``--reuse``, only analyses) one long drum run per engine from the
 experiment's own parameter file (decks/experiments/drum.toml: R = 20 R_S, l = 100 R_S,
@@ -335,6 +335,15 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
         e = ends[r.label]
         txt.append(f"{r.label}: left {e['z_left_first']:+.1f} -> {e['z_left_last']:+.1f}, right "
                    f"{e['z_right_first']:+.1f} -> {e['z_right_last']:+.1f} sigma")
+    wall_txt = []
+    for r in runs:  # the slice right at each wall, over the last half: smooth against rough
+        zs1 = end_wall_excess(r.result.maps["n_small"], drum.slice_edges(
+            float(r.values["drum_length"]), drum.SLICE_D * 2 * float(r.values["r_large"])), 1)
+        half = len(zs1["left"]) // 2
+        ends[r.label]["z_wall_slice_last_half"] = [float(zs1["left"][half:].mean()), float(zs1["right"][half:].mean())]
+        if r.rotations[-1] >= ROTATIONS_FOR_BANDS / 2:
+            wall_txt.append(f"{r.label}, {r.values.get('drum_wall', 'smooth')} wall: "
+                            + ", ".join(f"{z:+.1f}" for z in ends[r.label]["z_wall_slice_last_half"]))
     allz = [min(e["z_left_last"], e["z_right_last"]) for e in ends.values()]
     grew = all(min(e["z_left_last"] - e["z_left_first"], e["z_right_last"] - e["z_right_first"]) > 0 for e in ends.values())
     st = ("reproduced" if all(e["S_bands_at_both_ends"] for e in ends.values())
@@ -350,10 +359,13 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
          + (f"; the longest run's ends are short of small grains (late z {ends[longest.label]['z_left_last']:+.1f} and "
             f"{ends[longest.label]['z_right_last']:+.1f} sigma), the opposite of the paper's S-bands"
             if max(ends[longest.label]["z_left_last"], ends[longest.label]["z_right_last"]) < -1.0 else "")
+         + ("; in the one slice at each wall, mean z over the second half of the long runs: "
+            + "; ".join(wall_txt) + " (a frame's z has sigma 1; its mean over correlated frames less)"
+            if wall_txt else "")
          if st != "reproduced" else "S-bands at both end walls in every run's last frame"),
-        ("the end walls' friction and roughness (the paper's end walls are not described here: ours are flat "
-         "with the drum wall's mu_SW, mu_LW) and the packing next to a flat wall in the poured bed, in the "
-         "rough-wall run of drum_bands_appear"),
+        ("the rough-wall drum past 60 rotations: do its small-rich wall slices grow into S-bands? (the end "
+         "walls are flat, with the drum wall's mu_SW, mu_LW; the paper's are not described in the copy "
+         "used here)"),
         how, per_engine=ends))
 
     # oscillations with species-dependent friction
@@ -424,7 +436,7 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
         st = ("reproduced" if ok_long and ok_small is not False else "partly" if ok_long or ok_small else "not reproduced")
         out.append(_row(
             "drum_engines_agree", "LAMMPS - LIGGGHTS time-mean Delta_seg over the common rotations", {
-                "value": 0.0, "error": None, "text": "(issue 14) the engines agree within run-to-run scatter"},
+                "value": 0.0, "error": None, "text": "(granflow's own aim) the engines agree within run-to-run scatter"},
             cs["difference"], cs["se"], "", [a, b], st, why,
             "a second seed of each long run (run-to-run scatter at 3544 grains) and the common window "
             "extended to 8 rotations on LIGGGHTS; the pour's sub/super-binomial axial uniformity per engine",
