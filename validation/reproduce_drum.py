@@ -409,8 +409,11 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
 
     # engines agree
     if len(runs) >= 2:
-        by = {r.engine: r for r in runs}
-        a, b = by.get("lammps", runs[0]), by.get("liggghts", runs[1])
+        # the LIGGGHTS run against the longest LAMMPS run of the same drum wall
+        b = next((r for r in runs if r.engine == "liggghts"), runs[1])
+        same = [r for r in runs if r.engine == "lammps"
+                and r.values.get("drum_wall", "smooth") == b.values.get("drum_wall", "smooth")]
+        a = max(same, key=lambda r: r.rotations[-1]) if same else runs[0]
         cs = compare(a.result.series, b.result.series, "delta_seg")
         cr = compare(a.result.series, b.result.series, "radial_index")
         ok_long = abs(cs["difference"]) <= K_SIGMA * cs["se"] and abs(cr["difference"]) <= K_SIGMA * cr["se"]
