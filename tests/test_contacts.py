@@ -211,6 +211,10 @@ def test_contact_dump_off_leaves_the_decks_alone():
         assert "contacts.dump" not in off and "local" not in off
         atoms = [ln for ln in off.splitlines() if ln.startswith("dump            atoms")]
         assert len(atoms) == 1
+        # what the decks add is what the coarse graining's re-evaluation reads
+        from granflow.postproc.applied_forces import FORCE_COLUMNS
+
+        assert tuple(templater.CONTACT_DUMP_ATOM_COLUMNS) == FORCE_COLUMNS
         wide = atoms[0] + " " + " ".join(templater.CONTACT_DUMP_ATOM_COLUMNS)
         assert wide in on.splitlines()
         on_lines = [atoms[0] if ln == wide else ln for ln in on.splitlines()]
