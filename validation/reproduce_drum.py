@@ -65,8 +65,9 @@ K_SIGMA = 3.0
 #: The paper's first bands ("shortly after the rotation starts" in a 160 cm drum; tens of
 #: rotations in its Fig. 1a, 3): rotations a run should reach before "no bands" means anything.
 ROTATIONS_FOR_BANDS = 50
-#: The rough drum wall's cost per rotation over the smooth one's: its ~2950 glued wall grains
-#: beside the bed's 3544 (an estimate from the grain count, not measured).
+#: The rough drum wall's cost per rotation over the smooth one's, when no rough-wall run is at
+#: hand: its ~2950 glued wall grains beside the bed's 3544 (an estimate from the grain count;
+#: measured once here: 83 s against 67 s a rotation, 1.24x, on a shared machine).
 ROUGH_COST = 1.8
 THESIS = "Annex A (Europhys. Lett. 68, 522 (2004))"
 
@@ -293,7 +294,13 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
                           f"{r.rotation_wall_s():.0f} s a rotation): Delta_seg plateau {sg['plateau']:.3f} +- "
                           f"{sg['plateau_std']:.3f} against {sg['mixed_baseline']:.3f} random, {bd['final_S']} S- and "
                           f"{bd['final_L']} L-bands at the end.")
-    rough_hours = ROUGH_COST * ROTATIONS_FOR_BANDS * per_rot / 3600
+    rough_runs = [r for r in runs if r.values.get("drum_wall") == "rough"]
+    rough_rot = max(rough_runs, key=lambda r: r.rotations[-1]) if rough_runs else None
+    rough_per_rot = rough_rot.rotation_wall_s() if rough_rot else ROUGH_COST * per_rot
+    rough_left = ROTATIONS_FOR_BANDS + 10 - (rough_rot.rotations[-1] if rough_rot else 0.0)
+    rough_hours = rough_left * rough_per_rot / 3600
+    rough_cost = (f"measured {rough_per_rot:.0f} s a rotation" if rough_rot else
+                  f"{ROUGH_COST:g}x the smooth drum's {per_rot:.0f} s a rotation, an estimate")
     out.append(_row(
         "drum_bands_appear", "Delta_seg plateau and axial bands after the run", {
             "value": 1.0, "error": None, "text": "bands appear and coarsen over tens of rotations (Fig. 1a: Delta_seg -> ~1, pure bands)"},
@@ -310,9 +317,9 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
              "drum_wall_speed) and the drum's size (R = 20 R_S, l = 100 R_S)." if long_enough else
              f"Too few rotations to tell: the paper's bands take tens of rotations and this drum turned "
              f"{n_rot:.0f}.")) + rough_txt),
-        (f"the rough drum wall (drum_wall = rough: the bed turns at ~0.98 Omega) for {ROTATIONS_FOR_BANDS} "
-         f"rotations of the same drum (~{rough_hours:.1f} h on one rank, {ROUGH_COST:g}x the smooth drum's "
-         f"{per_rot:.0f} s per rotation, an estimate), then the paper's drum (sweeps/thesis-scale/drum-A.toml)"
+        (f"the rough drum wall (drum_wall = rough: the bed turns at ~0.98 Omega) to {ROTATIONS_FOR_BANDS + 10} "
+         f"rotations of the same drum ({rough_left:.0f} more: ~{rough_hours:.1f} h on one rank, {rough_cost}), "
+         "then the paper's drum (sweeps/thesis-scale/drum-A.toml)"
          if long_enough else
          f"{ROTATIONS_FOR_BANDS} rotations of the same drum ({longest.engine}, one rank: measured {per_rot:.0f} s "
          f"wall per rotation -> {need_h:.1f} h): granflow new drum --set t_end={ROTATIONS_FOR_BANDS / float(longest.values['rotation_rate']):g}"
