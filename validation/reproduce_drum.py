@@ -297,7 +297,7 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
     rough_runs = [r for r in runs if r.values.get("drum_wall") == "rough"]
     rough_rot = max(rough_runs, key=lambda r: r.rotations[-1]) if rough_runs else None
     rough_per_rot = rough_rot.rotation_wall_s() if rough_rot else ROUGH_COST * per_rot
-    rough_left = ROTATIONS_FOR_BANDS + 10 - (rough_rot.rotations[-1] if rough_rot else 0.0)
+    rough_left = ROTATIONS_FOR_BANDS + 10  # from the pour: a finished run is not extended
     rough_hours = rough_left * rough_per_rot / 3600
     rough_cost = (f"measured {rough_per_rot:.0f} s a rotation" if rough_rot else
                   f"{ROUGH_COST:g}x the smooth drum's {per_rot:.0f} s a rotation, an estimate")
@@ -318,7 +318,7 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
              f"Too few rotations to tell: the paper's bands take tens of rotations and this drum turned "
              f"{n_rot:.0f}.")) + rough_txt),
         (f"the rough drum wall (drum_wall = rough: the bed turns at ~0.98 Omega) to {ROTATIONS_FOR_BANDS + 10} "
-         f"rotations of the same drum ({rough_left:.0f} more: ~{rough_hours:.1f} h on one rank, {rough_cost}), "
+         f"rotations of the same drum, from its pour (~{rough_hours:.1f} h on one rank, {rough_cost}), "
          "then the paper's drum (sweeps/thesis-scale/drum-A.toml)"
          if long_enough else
          f"{ROTATIONS_FOR_BANDS} rotations of the same drum ({longest.engine}, one rank: measured {per_rot:.0f} s "
