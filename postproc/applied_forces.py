@@ -10,7 +10,7 @@ regularized Coulomb law (§2.2.6) with γ_t Δt/m_t ≫ 1 (γ_t = 5000 kg/s: ≈
 stuck contact's sliding velocity changes sign from one step to the next. In a flowing SSH
 cell, measured: the dumped forces leave each grain unbalanced by a median 11 m g and give
 σ_xy 30–40 % too small; at the half-step velocities the same law balances every grain to
-a median 1.5·10⁻⁵ m g.
+1.6·10⁻¹⁴ m g (LAMMPS, binary dump) and 6·10⁻¹⁰ m g (LIGGGHTS, text at 16 digits).
 
 :func:`grain_residual` is the law-free check: per grain, the dumped total force f_i
 (atom dump ``fx fy fz``: what the step applied) against Σ_j F_ij + m_i g + F_i,walls.
@@ -29,8 +29,8 @@ import numpy as np
 
 from .contacts import ContactFrame
 
-__all__ = ["CoulombLaw", "Reevaluation", "half_step_velocities", "reevaluate_coulomb", "grain_residual", "has_force_columns",
-           "FORCE_COLUMNS"]
+__all__ = ["CoulombLaw", "Reevaluation", "half_step_velocities", "reevaluate_coulomb", "grain_residual",
+           "has_force_columns", "FORCE_COLUMNS"]
 
 #: The lever arms of ω in the sliding velocity (:class:`CoulombLaw`), and each engine's.
 LEVERS = ("radius", "contact")
