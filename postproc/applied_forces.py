@@ -27,10 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .coarse_grain import atom_rows
 from .contacts import ContactFrame
 
-__all__ = ["CoulombLaw", "Reevaluation", "half_step_velocities", "reevaluate_coulomb", "grain_residual",
-           "has_force_columns", "FORCE_COLUMNS"]
+__all__ = ["CoulombLaw", "Reevaluation", "half_step_velocities", "contact_rows", "reevaluate_coulomb",
+           "grain_residual", "has_force_columns", "FORCE_COLUMNS"]
 
 #: The lever arms of ω in the sliding velocity (:class:`CoulombLaw`), and each engine's.
 LEVERS = ("radius", "contact")
@@ -91,16 +92,10 @@ def half_step_velocities(v: np.ndarray, omega: np.ndarray, force: np.ndarray, to
     return vh, om - 0.5 * dt * np.asarray(torque, dtype=float) / inertia
 
 
-def _rows(ids: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Row of each id of ``q`` among ``ids``, −1 where it is not there."""
-    ids = np.asarray(ids).astype(np.int64).ravel()
-    q = np.asarray(q).astype(np.int64).ravel()
-    if ids.size == 0:
-        return np.full(q.size, -1)
-    order = np.argsort(ids, kind="stable")
-    pos = np.minimum(np.searchsorted(ids[order], q), ids.size - 1)
-    row = order[pos]
-    return np.where(ids[row] == q, row, -1)
+def contact_rows(ids: np.ndarray, contacts: ContactFrame) -> tuple[np.ndarray, np.ndarray]:
+    """The atom rows of each contact's two grains among ``ids`` (−1: a fixed grain absent
+    from the atom dump); computed once a frame and handed to the functions below."""
+    return atom_rows(ids, contacts.i), atom_rows(ids, contacts.j)
 
 
 def _at(values: np.ndarray, rows: np.ndarray, missing) -> np.ndarray:
@@ -111,17 +106,19 @@ def _at(values: np.ndarray, rows: np.ndarray, missing) -> np.ndarray:
 
 def reevaluate_coulomb(contacts: ContactFrame, ids: np.ndarray, v_half: np.ndarray,
                        omega_half: np.ndarray, radius: np.ndarray, law: CoulombLaw, *,
-                       fixed_radius: float) -> np.ndarray:
+                       fixed_radius: float, rows: tuple[np.ndarray, np.ndarray] | None = None
+                       ) -> np.ndarray:
     """(c, 3) force on i from j of every contact, ``law`` at the half-step velocities
     (:func:`half_step_velocities`) of the grains ``ids`` (radii ``radius``). A grain not
     among ``ids`` is a fixed one (the rough base): at rest, radius ``fixed_radius``.
+    ``rows``: :func:`contact_rows` of ``ids``, if already at hand.
 
     Everything is evaluated afresh, the overlap δ too: the dump must hold the branches to
     full precision (δ ~ 10⁻⁵ d is lost in 6 printed digits; granflow's decks write 16).
     Not the dumped normal force with its damping corrected: LAMMPS evaluates a contact
     with a periodic image at the image's half-step velocity (ghost atoms are not updated
     after the second half kick), so that force is no end-of-step one either."""
-    ri_, rj_ = _rows(ids, contacts.i), _rows(ids, contacts.j)
+    ri_, rj_ = contact_rows(ids, contacts) if rows is None else rows
     b = np.asarray(contacts.branch, dtype=float)
     r = np.linalg.norm(b, axis=1)
     n = b / r[:, None]
@@ -143,14 +140,15 @@ def reevaluate_coulomb(contacts: ContactFrame, ids: np.ndarray, v_half: np.ndarr
 
 def grain_residual(ids: np.ndarray, total_force: np.ndarray, mass: np.ndarray, gravity,
                    contacts: ContactFrame, contact_force: np.ndarray | None = None,
-                   external: np.ndarray | None = None) -> np.ndarray:
+                   external: np.ndarray | None = None,
+                   rows: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(n, 3) f_i − (Σ_j F_ij + m_i g + F_i,ext) of the grains ``ids``: zero where the
     contact forces (``contact_force``, default the dumped ``contacts.force``) are those the
     step applied. ``total_force`` (n, 3) the atom dump's f; ``external`` (n, 3) the
-    per-grain wall forces (zero if None)."""
+    per-grain wall forces (zero if None); ``rows``: :func:`contact_rows`, if at hand."""
     f = np.asarray(contacts.force if contact_force is None else contact_force, dtype=float)
     n = len(np.asarray(ids).ravel())
-    ri_, rj_ = _rows(ids, contacts.i), _rows(ids, contacts.j)
+    ri_, rj_ = contact_rows(ids, contacts) if rows is None else rows
     acc = np.zeros((n, 3))
     for rows, sign in ((ri_, 1.0), (rj_, -1.0)):
         ok = rows >= 0
@@ -171,15 +169,16 @@ class Reevaluation:
     fixed_radius: float
     rotation: bool = True
 
-    def forces(self, frame, contacts: ContactFrame, mass: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    def forces(self, frame, contacts: ContactFrame, mass: np.ndarray, radius: np.ndarray, *,
+               rows: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """(c, 3) applied force on i from j of each contact of ``frame`` (atom-dump columns
-        v, ω and :data:`FORCE_COLUMNS`)."""
+        v, ω and :data:`FORCE_COLUMNS`); ``rows``: :func:`contact_rows`, if at hand."""
         col = lambda *names: np.column_stack([frame[n] for n in names])  # noqa: E731
         vh, wh = half_step_velocities(col("vx", "vy", "vz"), col("omegax", "omegay", "omegaz"),
                                       col("fx", "fy", "fz"), col("tqx", "tqy", "tqz"), mass, radius,
                                       self.dt, rotation=self.rotation)
         return reevaluate_coulomb(contacts, frame["id"], vh, wh, radius, self.law,
-                                  fixed_radius=self.fixed_radius)
+                                  fixed_radius=self.fixed_radius, rows=rows)
 
 
 def has_force_columns(frame, *, torque: bool = True) -> bool:

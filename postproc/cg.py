@@ -36,7 +36,7 @@ from granflow.core.rundir import CONTACT_FILE, RunDir
 
 from . import coarse_grain as cgm
 from . import rheology, steady
-from .applied_forces import CoulombLaw, Reevaluation, grain_residual, has_force_columns
+from .applied_forces import CoulombLaw, Reevaluation, contact_rows, grain_residual, has_force_columns
 from .contacts import ContactFrame, iter_contact_frames
 from .dump import Frame, iter_frames
 from .errors import AnalysisError, load_finished_run, provenance
@@ -214,14 +214,15 @@ class CGAccumulator:
         """:func:`contact_forces_of`, with each frame's grain residual of the dumped and of
         the forces used recorded (when the atom dump has f)."""
         s = self.setup
-        force, source = contact_forces_of(s, frame, contacts, mass)
+        rows = contact_rows(frame["id"], contacts)
+        force, source = contact_forces_of(s, frame, contacts, mass, rows=rows)
         self.force_source.add(source)
         if has_force_columns(frame, torque=False):
             scale = float(np.mean(mass)) * float(np.linalg.norm(s.gravity)) or 1.0
             f_total = np.column_stack([frame["fx"], frame["fy"], frame["fz"]])
 
             def residual(f) -> float:
-                r = grain_residual(frame["id"], f_total, mass, s.gravity, contacts, f, external)
+                r = grain_residual(frame["id"], f_total, mass, s.gravity, contacts, f, external, rows=rows)
                 return float(np.median(np.linalg.norm(r, axis=1))) / scale
 
             self.residual["dumped"].append(residual(None))
@@ -233,18 +234,19 @@ class CGAccumulator:
         return _conclude(self, dict(record_head or {}))
 
 
-def contact_forces_of(s: CGSetup, frame: Frame, contacts: ContactFrame, mass: np.ndarray
-                      ) -> tuple[np.ndarray, str]:
+def contact_forces_of(s: CGSetup, frame: Frame, contacts: ContactFrame, mass: np.ndarray, *,
+                      rows: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, str]:
     """(forces on i from j, where they come from): the applied ones, re-evaluated at the
     half-step velocities (:mod:`applied_forces`), where the setup knows the run's
-    history-free law and the atom dump has f and τ; else the dumped ones."""
+    history-free law and the atom dump has f and τ; else the dumped ones. ``rows``: the
+    contacts' atom rows (:func:`applied_forces.contact_rows`), if at hand."""
     if s.reevaluate is None:
         return contacts.force, "dumped"
     if not has_force_columns(frame):
         return contacts.force, ("dumped (the atom dump has no fx fy fz tqx tqy tqz: the applied "
                                 "forces cannot be re-evaluated)")
     radius = frame["radius"] if "radius" in frame else np.full(frame.natoms, 0.5 * s.d)
-    return (s.reevaluate.forces(frame, contacts, mass, radius),
+    return (s.reevaluate.forces(frame, contacts, mass, radius, rows=rows),
             "applied: the run's contact law re-evaluated at the half-step velocities")
 
 

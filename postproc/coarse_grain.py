@@ -254,22 +254,28 @@ def contact_point_weights(y_i, y_j, points, kernel: Kernel) -> sparse.csr_matrix
 # --------------------------------------------------------------------------------------
 
 
+def atom_rows(ids, q) -> np.ndarray:
+    """The row of each id of ``q`` among the atoms' ``ids``, −1 where it is not there (a
+    fixed base grain left out of the atom dump)."""
+    ids = np.asarray(ids).astype(np.int64).ravel()
+    q = np.asarray(q).astype(np.int64).ravel()
+    if ids.size == 0:
+        return np.full(q.size, -1)
+    order = np.argsort(ids, kind="stable")
+    row = order[np.minimum(np.searchsorted(ids[order], q), ids.size - 1)]
+    return np.where(ids[row] == q, row, -1)
+
+
 def ends_of_contacts(ids, y, i, j, branch_y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(y_i, y_j, known) of each contact from the atoms' ``ids`` and heights ``y``: an end
     not among the atoms (a fixed base grain left out of the dump) is placed by the branch,
     y_j = y_i − b_y; ``known`` is False where neither end is among the atoms."""
-    ids = np.asarray(ids).astype(np.int64).ravel()
     y = np.asarray(y, dtype=float).ravel()
-    order = np.argsort(ids, kind="stable")
-    sid, sy = ids[order], y[order]
 
     def find(q) -> tuple[np.ndarray, np.ndarray]:
-        q = np.asarray(q).astype(np.int64).ravel()
-        if sid.size == 0:
-            return np.full(q.size, np.nan), np.zeros(q.size, bool)
-        pos = np.minimum(np.searchsorted(sid, q), sid.size - 1)
-        ok = sid[pos] == q
-        return np.where(ok, sy[pos], np.nan), ok
+        row = atom_rows(ids, q)
+        ok = row >= 0
+        return np.where(ok, y[np.clip(row, 0, None)] if y.size else np.nan, np.nan), ok
 
     yi, oki = find(i)
     yj, okj = find(j)
