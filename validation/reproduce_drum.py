@@ -286,15 +286,15 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
     need_h = ROTATIONS_FOR_BANDS * per_rot / 3600
     appeared = bands["final_S"] + bands["final_L"] > 0
     long_enough = n_rot >= ROTATIONS_FOR_BANDS
+    rough_runs = [r for r in runs if r.values.get("drum_wall") == "rough"]
     rough_txt = ""
-    for r in runs:
-        if r.values.get("drum_wall") == "rough" and r is not longest:
+    for r in rough_runs:
+        if r is not longest:
             sg, bd = r.result.record["segregation"], r.result.record["bands"]
             rough_txt += (f" The rough-wall drum ({r.label}, {r.grains} bed grains, "
                           f"{r.rotation_wall_s():.0f} s a rotation): Delta_seg plateau {sg['plateau']:.3f} +- "
                           f"{sg['plateau_std']:.3f} against {sg['mixed_baseline']:.3f} random, {bd['final_S']} S- and "
                           f"{bd['final_L']} L-bands at the end.")
-    rough_runs = [r for r in runs if r.values.get("drum_wall") == "rough"]
     rough_rot = max(rough_runs, key=lambda r: r.rotations[-1]) if rough_runs else None
     rough_per_rot = rough_rot.rotation_wall_s() if rough_rot else ROUGH_COST * per_rot
     rough_left = ROTATIONS_FOR_BANDS + 10  # from the pour: a finished run is not extended
@@ -328,29 +328,26 @@ def rows(runs: list[DrumRun], small: dict[str, Any] | None, how: str) -> list[di
 
     # S-bands next to the end walls
     k = max(1, int(round(drum.MIN_BAND_D)))
-    ends, txt = {}, []
+    ends, txt, wall_txt = {}, [], []
     for r in runs:
         m = r.result.maps
-        zs = end_wall_excess(m["n_small"], drum.slice_edges(float(r.values["drum_length"]),
-                                                           drum.SLICE_D * 2 * float(r.values["r_large"])), k)
+        edges = drum.slice_edges(float(r.values["drum_length"]), drum.SLICE_D * 2 * float(r.values["r_large"]))
+        zs = end_wall_excess(m["n_small"], edges, k)
+        zs1 = end_wall_excess(m["n_small"], edges, 1)  # the slice right at each wall
         tail = max(1, int(math.ceil(drum.PLATEAU_FRACTION * m["n_small"].shape[0])))
+        half = len(zs1["left"]) // 2
         fb = r.result.record["bands"]["final"]
         s_ends = bool(fb) and fb[0]["kind"] == "S" and fb[-1]["kind"] == "S"
         ends[r.label] = {"z_left_first": float(zs["left"][:3].mean()), "z_right_first": float(zs["right"][:3].mean()),
                           "z_left_last": float(zs["left"][-tail:].mean()), "z_right_last": float(zs["right"][-tail:].mean()),
-                          "S_bands_at_both_ends": s_ends}
+                          "S_bands_at_both_ends": s_ends,
+                          "z_wall_slice_last_half": [float(zs1["left"][half:].mean()), float(zs1["right"][half:].mean())]}
         e = ends[r.label]
         txt.append(f"{r.label}: left {e['z_left_first']:+.1f} -> {e['z_left_last']:+.1f}, right "
                    f"{e['z_right_first']:+.1f} -> {e['z_right_last']:+.1f} sigma")
-    wall_txt = []
-    for r in runs:  # the slice right at each wall, over the last half: smooth against rough
-        zs1 = end_wall_excess(r.result.maps["n_small"], drum.slice_edges(
-            float(r.values["drum_length"]), drum.SLICE_D * 2 * float(r.values["r_large"])), 1)
-        half = len(zs1["left"]) // 2
-        ends[r.label]["z_wall_slice_last_half"] = [float(zs1["left"][half:].mean()), float(zs1["right"][half:].mean())]
-        if r.rotations[-1] >= ROTATIONS_FOR_BANDS / 2:
+        if r.rotations[-1] >= ROTATIONS_FOR_BANDS / 2:  # smooth against rough, over the last half
             wall_txt.append(f"{r.label}, {r.values.get('drum_wall', 'smooth')} wall: "
-                            + ", ".join(f"{z:+.1f}" for z in ends[r.label]["z_wall_slice_last_half"]))
+                            + ", ".join(f"{z:+.1f}" for z in e["z_wall_slice_last_half"]))
     allz = [min(e["z_left_last"], e["z_right_last"]) for e in ends.values()]
     grew = all(min(e["z_left_last"] - e["z_left_first"], e["z_right_last"] - e["z_right_first"]) > 0 for e in ends.values())
     st = ("reproduced" if all(e["S_bands_at_both_ends"] for e in ends.values())

@@ -245,7 +245,6 @@ def _rows(runs: list[dict[str, Any]], mui: dict[str, Any], fit: dict[str, Any] |
                      if max(vals) > CLOSES else "") if noise else
                   ": the residual exceeds its statistical error in at least one run")
                + ("; a mean offset of several block errors in at least one run" if any(biased) else "") + ".")
-        row_scale, row_wall = scale, wall
         if ctrl is not None:
             cv, ce = ctrl["momentum_balance"][comp], ctrl["momentum_balance"][f"{comp}_err"]
             why += (f" Control cell (phi = {ctrl['phi_deg']:g} deg, tangential = spring, gamma_t = 0, "
@@ -254,7 +253,7 @@ def _rows(runs: list[dict[str, Any]], mui: dict[str, Any], fit: dict[str, Any] |
             "id": f"rheology_balance_{key}", "quantity": quantity, "thesis_section": section,
             # the target: no residual, to "a few percent" (the thesis has no number for it)
             "thesis": {"value": 0.0, "error": CLOSES}, "measured": v, "error": e, "unit": "",
-            "scale": row_scale, "wall_time_s": row_wall, "engine": engine, "status": st, "why": why,
+            "scale": scale, "wall_time_s": wall, "engine": engine, "status": st, "why": why,
             "next_check": "the same balance at the thesis's k_n = 4e4 N/m and in a cell of W = 10d",
             "how": how})
     mu_star = [r["mu_star_flowing"] for r in runs if r.get("mu_star_flowing") is not None]
@@ -302,7 +301,6 @@ def _annex_b_rows(runs: list[dict[str, Any]], scale: dict[str, Any], wall: float
     if not ab:
         return []
     rms = [x["rms_difference"] for _, x in ab]
-    mean = [x["mean_difference"] for _, x in ab]
     iso = [x["isotropy_mean"] for _, x in ab]
     per = ", ".join(f"phi = {r['phi_deg']:g}: rms {x['rms_difference']:.3f}, mean {x['mean_difference']:+.3f}, "
                     f"sigma_zz/sigma_yy {x['isotropy_min']:.2f}-{x['isotropy_max']:.2f}" for r, x in ab)
