@@ -189,3 +189,12 @@ def test_supported_start_is_incommensurate_with_the_base(nx_max, nb):
     assert q >= 5 and 0.25 <= step <= 0.75
     if (nx_max, nb) == (20, 20):
         assert nx == 14  # L = 25 d: 14 columns (1.79 d) over 20 base grains, not 20 over 20
+
+
+@pytest.mark.parametrize("module", sorted(p.stem for p in VALIDATION.glob("*.py") if p.stem != "__init__"))
+def test_every_reproduction_script_imports(module):
+    # `make reproduce-*` runs these scripts; a stale import (a renamed analysis module) would
+    # only show hours into a reproduction, so import each one here.
+    import importlib
+
+    importlib.import_module(f"granflow.validation.{module}")

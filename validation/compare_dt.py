@@ -34,7 +34,8 @@ import numpy as np
 from granflow import runner
 from granflow.core.io import atomic_write_text
 from granflow.core.rundir import RunDir
-from granflow.postproc import fits, profiles, ssh
+from granflow.postproc import fits, profiles
+from granflow.postproc import ssh_periodic as ssh
 from granflow.postproc.dump import iter_frames
 
 HERE = Path(__file__).parent

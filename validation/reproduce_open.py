@@ -24,7 +24,8 @@ import numpy as np
 
 from granflow import runner
 from granflow.core.io import atomic_write_bytes, atomic_write_text
-from granflow.postproc import channel, ssh, ssh_open
+from granflow.postproc import channel, ssh_open
+from granflow.postproc import ssh_periodic as ssh
 
 HERE = Path(__file__).parent
 OPEN = {"W": "5d", "L": "60d", "H": "55d", "theta": 50.0, "Q": 9000.0, "jet_height": "45d",

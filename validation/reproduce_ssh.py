@@ -20,7 +20,8 @@ from typing import Any
 from granflow import runner
 from granflow.core.io import atomic_write_text
 from granflow.core.rundir import RunDir
-from granflow.postproc import report, ssh
+from granflow.postproc import report
+from granflow.postproc import ssh_periodic as ssh
 
 HERE = Path(__file__).parent
 
