@@ -6,7 +6,7 @@ ENGINE ?= lammps
 NP     ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help setup engines wheel-check demo validate validate-both test test-fast bench bench-omp ssh open reproduce-ssh reproduce-open reproduce-avalanche reproduce-drum drum validate-pairs clean
+.PHONY: help setup engines wheel-check demo validate validate-both test test-fast bench bench-omp ssh open reproduce-ssh reproduce-open reproduce-open-heap reproduce-avalanche reproduce-drum drum validate-pairs clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-14s %s\n", $$1, $$2}'
@@ -74,6 +74,9 @@ validate-pairs: setup engines  ## per-pair contacts of two species (Annex A): e_
 reproduce-open: setup  ## regenerate validation/ssh_open.md (open W = 5d run at Q = 9000/s + its periodic equivalent)
 	$(BIN)/python -m granflow.validation.reproduce_open --work runs/reproduce-open --np 2
 
+reproduce-open-heap: setup  ## regenerate validation/ssh_open_heap.md (theta = 38°, L = 120d and 200d from pre-built heaps, ~2 h on 2 cores)
+	$(BIN)/python -m granflow.validation.reproduce_open_heap --work runs/reproduce-open --np 2
+
 reproduce-avalanche: setup  ## regenerate validation/avalanche.md (2D runout alpha, beta vs N, ~10 min)
 	$(BIN)/python -m granflow.validation.reproduce_avalanche --work runs/reproduce-avalanche
 
@@ -95,7 +98,7 @@ reproduce-ssh-equation: setup engines  ## regenerate validation/ssh_equation.jso
 reproduce: setup  ## regenerate validation/reproductions.json/.md (thesis vs ours, one table) from the result files
 	$(BIN)/python -m granflow.validation.reproductions
 
-reproduce-all: reproduce-open reproduce-avalanche reproduce-ssh  ## rerun the reproductions' own commands (hours), then the table
+reproduce-all: reproduce-open reproduce-open-heap reproduce-avalanche reproduce-ssh  ## rerun the reproductions' own commands (hours), then the table
 	$(BIN)/python -m granflow.validation.reproduce_supported --engine lammps --L 100d --work runs/reproduce-supported
 	mkdir -p runs && $(BIN)/granflow validate sound-speed sound-speed-undamped --engine both --json > runs/newton-checks.json
 	$(BIN)/python -m granflow.validation.reproductions --newton-checks runs/newton-checks.json

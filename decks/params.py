@@ -70,6 +70,10 @@ LISTED_RULE = ("granflow's limit on grains written one by one into the deck: ~70
                "line, 2*10^6 grains make a 140 MB deck (the thesis's largest run is 1.6*10^6)")
 #: Longest length (W, L, H, h0, drop_height, jet_*), in grain diameters.
 MAX_LENGTH_D = 10**5
+#: Open channel with a pre-built heap (``heap_angle``): default ``t_settle``, the time it
+#: settles under gravity normal to the base before the tilt and the inflow (a 13 d tall
+#: heap comes to rest in 0.4 s; under the tilted gravity the loose lattice flows instead).
+HEAP_SETTLE_S = 0.5
 #: Simulation box, in d^3 (2D boxes are one d thick, so in d^2): both engines bin the
 #: whole box for the neighbour search, ~50 bytes per d^3 (3D) or ~26 per d^2 (2D).
 MAX_BOX_CELLS = 10**8
@@ -194,6 +198,10 @@ SPECS: dict[str, Spec] = {
     "H": _pos("m", "side-wall and back-wall height", "length"),
     "t_inflow": _pos("s", "the inflow stops at this time (relaxation: the heap erodes); "
                      "default: never", "time"),
+    "heap_angle": Spec("angle", "deg", "the channel starts with a pre-built static heap: a "
+                       "jittered cubic lattice under a plane at this angle to the horizontal, "
+                       "reaching the base at the outlet (default: an empty channel)",
+                       0.0, True, 90.0, True),
     "q_tolerance": Spec("float", "", "largest shortfall of the achieved inflow rate, as a "
                         "fraction of Q, before the run is failed", 0.0, True, 1.0, True),
 }
@@ -313,7 +321,7 @@ DERIVED_UNITS = {
     "m": "kg", "m_eff": "kg", "m_eff_wall": "kg", "gamma_n": "kg/s", "gamma_c": "kg/s",
     "e_n": "", "e_n_wall": "", "t_c": "s", "t_c_wall": "s", "dt": "s", "dt_over_tc": "",
     "deformation_d": "d", "sound_speed": "m/s", "kt": "N/m", "tangential_stability": "",
-    "dt_requested": "s", "insert_every": "steps",
+    "dt_requested": "s", "insert_every": "steps", "t_inflow_start": "s",
     "lammps_pair_style": "", "lammps_pair_style_why": "",
 }
 
@@ -1003,6 +1011,9 @@ def _derive_into(out: dict[str, float], exp: Experiment, v: dict[str, Any], dt_r
         every = math.ceil(per_grain * (1 - 1e-12))
         out.update(dt_requested=dt, insert_every=every)
         dt = ok("dt", 1.0 / (v["Q"] * every))
+        if "heap_angle" in v:  # a pre-built heap settles first; the inflow starts after it
+            settle = max(1, math.ceil(v.get("t_settle", HEAP_SETTLE_S) / dt - 1e-9))
+            out["t_inflow_start"] = settle * dt
     out.update(dt=dt, dt_over_tc=dt / t_c)
     # tangential model
     kt = v.get("kt")

@@ -18,8 +18,8 @@ from typing import Any, Callable
 
 from granflow.core.rundir import CONTACT_FILE, SERIES_FILE
 
-from .params import (GRAINS_RULE, LISTED_RULE, MAX_GRAINS, MAX_INT, MAX_LISTED_GRAINS,
-                     ParameterError, Params, _next_prime, check_plan)
+from .params import (GRAINS_RULE, HEAP_SETTLE_S, LISTED_RULE, MAX_GRAINS, MAX_INT,
+                     MAX_LISTED_GRAINS, ParameterError, Params, _next_prime, check_plan)
 
 Recipe = Callable[[Params], dict[str, Any]]
 
@@ -498,6 +498,76 @@ JET_THICKNESS_D = 2.0
 JET_MAX_PACKING = 0.3
 #: Empty height kept above the walls and the jet, in grain diameters.
 OPEN_HEADROOM_D = 5.0
+#: Pre-built heap (``heap_angle``): simple cubic lattice spacing in d, and the sites' jitter
+#: as a fraction of the gap a − d. The lattice (packing 0.49) compacts to a heap's ≈ 0.6 in
+#: the first ≈ 0.2 s, so its surface angle above θ shrinks by about that ratio.
+HEAP_LATTICE, HEAP_JITTER = 1.02, 0.9
+#: Clearance between the heap's top and the jet's slab, in grain diameters.
+HEAP_JET_CLEARANCE_D = 2.0
+#: LAMMPS decks with a pre-built heap re-balance the ranks' x cuts every this many steps.
+HEAP_BALANCE_EVERY = 2000
+
+
+def rough_base(p: Params) -> bool:
+    return p.values.get("base", "rough") == "rough"
+
+
+def open_heap(p: Params, *, floor_top: float, jet_y0: float) -> dict[str, Any] | None:
+    """The pre-built static heap of an open channel (``heap_angle`` set; None otherwise).
+
+    Sites of a simple cubic lattice of spacing a = HEAP_LATTICE d (origin ½ a on every axis
+    but z, centred between the side walls) with x in (0, L), y above ``floor_top`` and
+    under the plane y = floor_top + a/2 + (L − x) tan(heap_angle − θ) in the channel's
+    axes, i.e. a free surface at heap_angle to the horizontal that meets the base at the
+    outlet; every site then moves by a uniform random jitter of ±HEAP_JITTER (a − d)/2 per
+    axis (no overlaps). The run's first ``t_settle`` seconds (default HEAP_SETTLE_S) it
+    settles under gravity normal to the base, inflow off; then the channel tilts by θ and
+    the inflow starts (``t_inflow`` and ``t_end`` count on the same clock). The thesis grew
+    its heaps from an empty channel (§5.2.1); the built heap only shortens the growth
+    transient, τ ∝ L² (§5.3). Returns the lattice
+    and region numbers for the decks and ``n_heap``, the sites the engines fill.
+    """
+    import numpy as np
+
+    if "heap_angle" not in p.values:
+        return None
+    d, L, W = p["d"], p["L"], p["W"]
+    theta, angle = p["theta"], p["heap_angle"]
+    if angle <= theta:
+        raise ParameterError(f"heap_angle = {p.given.get('heap_angle', angle)}: the heap's surface "
+                             f"must be steeper than the channel (theta = {p.given.get('theta', theta)})")
+    a = HEAP_LATTICE * d
+    slope = math.tan(math.radians(angle - theta))
+    y0 = floor_top + 0.5 * a  # surface height at the outlet
+    top = y0 + L * slope
+    if top > jet_y0 - HEAP_JET_CLEARANCE_D * d:  # (the walls always reach above the jet)
+        raise ParameterError(
+            f"heap_angle = {p.given.get('heap_angle', angle)}: the heap's top at the back wall "
+            f"({top / d:.1f} d above the base) must stay {HEAP_JET_CLEARANCE_D:g} d under the jet "
+            f"(jet_height = {p.given['jet_height']}): lower heap_angle or raise jet_height")
+    nz = math.floor((W - d) / a * (1 + 1e-12)) + 1
+    z0 = (W - (nz - 1) * a) / 2
+    # The engines' lattice sites inside the block and under the plane, counted here.
+    xs = (np.arange(math.floor(L / a) + 1) + 0.5) * a
+    xs = xs[xs < L - 0.5 * a]
+    ys = (np.arange(math.ceil(top / a) + 1) + 0.5) * a
+    ys = ys[ys > floor_top + 0.5 * a]
+    under = ys[None, :] <= (y0 + (L - xs) * slope)[:, None]
+    n_heap = int(under.sum()) * nz
+    _grains(n_heap, f"heap_angle = {p.given.get('heap_angle', angle)}, L = {p.given['L']}: the "
+            "pre-built heap", listed=False)
+    normal = (-math.sin(math.radians(angle - theta)), -math.cos(math.radians(angle - theta)), 0.0)
+    return {
+        "spacing": a,
+        "origin": (0.5, 0.5, (z0 / a) % 1.0),
+        "block": (0.0, L - 0.5 * a, floor_top + 0.5 * a, top + 0.5 * a, z0 - 0.5 * a, z0 + (nz - 0.5) * a),
+        "plane_point": (L, y0, 0.0),
+        "plane_normal": normal,  # points into the heap (LAMMPS/LIGGGHTS region plane)
+        "jitter": HEAP_JITTER * (a - d) / 2,
+        "n_heap": n_heap,
+        "angle": angle,
+        "top": top,
+    }
 #: Grains whose centre passes the outlet x = L are removed: LAMMPS every OUTLET_EVERY steps
 #: (fix evaporate), LIGGGHTS as they cross the outlet face (fix massflow/mesh).
 OUTLET_EVERY = 10
@@ -539,7 +609,7 @@ def ssh_open(p: Params) -> dict[str, Any]:
             f"Q = {p.given['Q']}: the jet would hold a packing fraction Q V_grain/(v_jet jet_length "
             f"(W − d)) = {nu_jet:.3g} > {JET_MAX_PACKING}; the engines would insert fewer grains "
             "than asked. Raise v_jet or jet_length, or lower Q")
-    rough = p.values.get("base", "rough") == "rough"
+    rough = rough_base(p)
     floor_y = -0.5 * d if rough else 0.0
     top = max(wall_h, jet_y1) + OPEN_HEADROOM_D * d
     base = []
@@ -548,7 +618,15 @@ def ssh_open(p: Params) -> dict[str, Any]:
     t_inflow = p.values.get("t_inflow")
     inflow_steps = (steps if t_inflow is None
                     else min(steps, _steps(min(t_inflow, p["t_end"]), dt, "t_inflow")))
-    n_insert = inflow_steps // every
+    heap = open_heap(p, floor_top=0.5 * d if rough else 0.0, jet_y0=jet_y0)
+    if "t_settle" in p.values and not heap:
+        raise ParameterError(f"t_settle = {p.given.get('t_settle')}: only a pre-built heap settles "
+                             "(set heap_angle, or leave t_settle out)")
+    settle_steps = round(p["t_inflow_start"] / dt) if heap else 0  # params: t_settle in steps
+    if settle_steps >= inflow_steps:
+        raise ParameterError(f"t_settle = {p.given.get('t_settle', HEAP_SETTLE_S)} s: the heap's settling "
+                             "must end before the inflow does (t_inflow, t_end); the clock counts it")
+    n_insert = (inflow_steps - settle_steps) // every
     _grains(n_insert, f"Q = {p.given['Q']} over t_end = {p.given['t_end']}: grains inserted",
             listed=False)
     if rough:
@@ -578,6 +656,7 @@ def ssh_open(p: Params) -> dict[str, Any]:
         "rough": rough,
         "box": (-d, L + 2 * d, floor_y - d, top, 0.0, W),
         "base_grains": base,
+        "heap": heap,
         "floor_y": floor_y,
         "jet": (d, d + jet_length, jet_y0, jet_y1, 0.5 * d, W - 0.5 * d),
         "jet_packing": nu_jet,
@@ -585,6 +664,8 @@ def ssh_open(p: Params) -> dict[str, Any]:
         "insert_every": every,
         "n_insert": max(1, n_insert),
         "inflow_steps": inflow_steps,
+        "settle_steps": settle_steps,
+        "balance_every": HEAP_BALANCE_EVERY,
         "outlet_x": L,
         "outlet_every": OUTLET_EVERY,
         "meshes": meshes,

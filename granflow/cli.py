@@ -159,10 +159,23 @@ def _window(text: str | None) -> tuple[float, float] | None:
     return t0, t1
 
 
+def _region(text: str | None) -> tuple[float, float] | None:
+    if not text:
+        return None
+    try:
+        x0, x1 = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise UsageError(f"--region {text!r}: expected X0:X1 in grain diameters") from None
+    if not x1 > x0 >= 0:
+        raise UsageError(f"--region {text!r}: needs 0 <= X0 < X1")
+    return x0, x1
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
     from granflow import api
 
-    given = {"window": _window(args.window), "steady_tol": args.steady_tol}
+    given = {"window": _window(args.window), "steady_tol": args.steady_tol,
+             "region": _region(args.region), "windows": args.windows}
     run = api.Run(args.run_dir)
     a = run.analyze(write=True, plots=not args.no_plots,
                     **{k: v for k, v in given.items() if v is not None})
@@ -319,6 +332,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--steady-tol", type=float, default=None, metavar="FRACTION",
                    help="relative tolerance of the plateau test on E_c and Q (default: the "
                    "run's steady_tol parameter, else 0.05)")
+    s.add_argument("--region", metavar="X0:X1", help="ssh-open: measure the channel from x = X0 "
+                   "to X1 (in d; default: all of it past the jet's transition zone, short of the "
+                   "outlet zone)")
+    s.add_argument("--windows", type=int, default=None, metavar="N",
+                   help="ssh-open: windows along x for the flowing layer's uniformity (default 3)")
     s.add_argument("--no-plots", action="store_true")
     s.set_defaults(func=cmd_analyze)
 

@@ -26,12 +26,13 @@ def check_inflow(run_dir: Path, rec: dict[str, Any], since_step: int | None = No
                  ) -> tuple[list[str], dict[str, Any]]:
     """Problems (empty when fine) and the measured figures for ``run.json``.
 
-    n_in(t) is the count of inserted grains (the largest atom id less the base grains).
+    n_in(t) is the count of inserted grains (the largest atom id less the base grains; a
+    pre-built heap's grains, present from step 0, are counted in it and reported apart).
     Grains unaccounted for, Δn_in − ΔN_channel − Δn_removed over the samples after
     ``since_step`` (the restart step of a resumed run: the engine's removal counter may have
     started again from zero there), left the box elsewhere than through the outlet.
     """
-    from granflow.postproc.series import SeriesError, read_series
+    from granflow.postproc.series import SeriesError, inflow_interval, read_series
 
     values, derived = rec["values"], rec["derived"]
     try:
@@ -39,11 +40,11 @@ def check_inflow(run_dir: Path, rec: dict[str, Any], since_step: int | None = No
     except SeriesError as exc:
         return [f"inflow: cannot measure the achieved rate: {exc}"], {}
     n_in = np.maximum(s["n_in"], 0)  # the step-0 sample of an empty smooth channel
-    t_stop = min(values.get("t_inflow", np.inf), float(s.time[-1]))
+    t_start, t_stop = inflow_interval(values, derived, float(s.time[-1]))
     q = values["Q"]
     tol = values.get("q_tolerance", Q_TOLERANCE)
     try:
-        achieved = inflow_rate(s.time, n_in, t_stop)
+        achieved = inflow_rate(s.time, n_in, t_stop, t_start)
     except ValueError as exc:
         return [f"inflow: cannot measure the achieved rate: {exc}"], {}
     k = 0 if since_step is None else int(np.searchsorted(s.step, since_step, side="right"))
@@ -51,8 +52,10 @@ def check_inflow(run_dir: Path, rec: dict[str, Any], since_step: int | None = No
     n_ch, removed = s["n_channel"], s["n_removed"]
     unaccounted = int((n_in[-1] - n_in[k]) - (n_ch[-1] - n_ch[k]) - (removed[-1] - removed[k]))
     figures = {"Q_requested": q, "Q_achieved": achieved, "shortfall": 1 - achieved / q,
-               "q_tolerance": tol, "n_inserted": int(n_in[-1]), "n_removed": int(s["n_removed"][-1]),
-               "n_unaccounted": unaccounted}
+               "q_tolerance": tol, "n_inserted": int(n_in[-1] - n_in[0]),
+               "n_removed": int(s["n_removed"][-1]), "n_unaccounted": unaccounted}
+    if n_in[0] > 0:  # a pre-built heap (its grains come before the jet's in the ids)
+        figures["n_heap_built"] = int(n_in[0])
     problems = []
     if achieved < (1 - tol) * q:
         problems.append(

@@ -114,10 +114,16 @@ def read_series(run_dir: str | Path, dt: float) -> Series:
     return Series(step=step, time=step * dt, columns=cols)
 
 
-def inflow_rate(time: np.ndarray, n_in: np.ndarray, t_stop: float) -> float:
+def inflow_interval(values: dict, derived: dict, t_last: float) -> tuple[float, float]:
+    """When an open channel's inflow runs, on the run's clock: from ``t_inflow_start``
+    (a pre-built heap's settling, else 0) to ``t_inflow`` (else the last sample)."""
+    return derived.get("t_inflow_start", 0.0), min(values.get("t_inflow", np.inf), t_last)
+
+
+def inflow_rate(time: np.ndarray, n_in: np.ndarray, t_stop: float, t_start: float = 0.0) -> float:
     """Achieved inflow rate (grains/s): least-squares slope of the cumulative count of
-    inserted grains n_in(t) over the samples with t ≤ t_stop."""
-    keep = time <= t_stop * (1 + 1e-9)
+    inserted grains n_in(t) over the samples with t_start ≤ t ≤ t_stop."""
+    keep = (time <= t_stop * (1 + 1e-9)) & (time >= t_start * (1 - 1e-9))
     if keep.sum() < 2:
         raise ValueError("fewer than two time-series samples while the inflow runs")
     return float(np.polyfit(time[keep], n_in[keep], 1)[0])

@@ -36,15 +36,16 @@ from . import channel, fits, profiles, stats, steady
 from .base import AnalysisResult, RunAnalysis, Table, saved_or_new_record
 from .errors import ANALYSIS_DIR  # noqa: F401  (re-exported: where this analysis writes)
 from .errors import AnalysisError
-from .series import inflow_rate, read_series
+from .series import inflow_interval, inflow_rate, read_series
 
 #: The uniform part of the channel starts this many d past the jet's end (the thesis's
 #: transition zone between the feeding and the established flow, §5.1.1 Fig. 5.5) ...
 TRANSITION_D = 5.0
 #: ... and ends this many d before the outlet, where the grains accelerate off the edge.
 OUTLET_ZONE_D = 3.0
-#: Number of windows along x for the uniformity of the flowing layer.
-N_WINDOWS = 3
+#: Number of windows along x for the uniformity of the flowing layer (``windows``: at most
+#: MAX_WINDOWS).
+N_WINDOWS, MAX_WINDOWS = 3, 50
 #: Heap packing fraction used for A_t when the run's heap is too thin to measure it
 #: (the thesis's ν0 = 0.631, §6.1.1).
 NU_HEAP_DEFAULT = 0.631
@@ -170,9 +171,20 @@ def window_acceptance(H, h, v_surface, *, nu_heap_measured: bool, d: float) -> d
     }
 
 
-def _uniform_region(v: dict[str, Any], d: float) -> tuple[float, float]:
+def _uniform_region(v: dict[str, Any], d: float, given: tuple[float, float] | None = None
+                    ) -> tuple[float, float]:
+    """The part of the channel the estimators measure: past the jet's transition zone and
+    short of the outlet zone, or ``given`` = (x0, x1) in d inside those bounds."""
     lo = d + v["jet_length"] + TRANSITION_D * d
     hi = v["L"] - OUTLET_ZONE_D * d
+    if given is not None:
+        x0, x1 = (float(x) * d for x in given)
+        if not (lo - 1e-9 * d <= x0 < x1 <= hi + 1e-9 * d) or x1 - x0 < 3 * d:
+            raise AnalysisError(
+                f"region = {given[0]:g}:{given[1]:g} d: it must lie within the uniform part of the "
+                f"channel, {lo / d:.3g} to {hi / d:.3g} d (past the jet's transition zone, short of "
+                "the outlet zone), and span at least 3 d")
+        return x0, x1
     if hi - lo < 3 * d:
         raise AnalysisError(
             f"L = {v['L'] / d:.3g}d leaves no uniform region between the jet's transition zone "
@@ -209,12 +221,18 @@ class SSHOpen(RunAnalysis):
     COLUMNS = ("x", "y", "z", "vx", "vy", "radius")
 
     def __init__(self, run_dir: str | Path, *, window: tuple[float, float] | None = None,
-                 steady_tol: float | None = None) -> None:
+                 steady_tol: float | None = None, region: tuple[float, float] | None = None,
+                 windows: int = N_WINDOWS) -> None:
         super().__init__(run_dir)
         v = self.values
         self.d, self.L, self.W, self.theta, self.q_req = v["d"], v["L"], v["W"], v["theta"], v["Q"]
         self.steady_tol = v.get("steady_tol", STEADY_REL_TOL) if steady_tol is None else steady_tol
         self.user_window = window
+        self.user_region = region
+        if not (isinstance(windows, int) and 1 <= windows <= MAX_WINDOWS):
+            raise AnalysisError(f"windows = {windows!r}: the windows along x must be a whole number "
+                                f"from 1 to {MAX_WINDOWS}")
+        self.n_windows = windows
 
     def _prepare(self) -> None:
         v, d, run_dir, steady_tol = self.values, self.d, self.run_dir, self.steady_tol
@@ -223,14 +241,17 @@ class SSHOpen(RunAnalysis):
         t, n_channel = s.time, s["n_channel"]
         n_in = np.maximum(s["n_in"], 0)  # inserted so far (the step-0 sample of an empty channel: 0)
         n_out = n_in - n_channel  # left through the outlet (the runner checked that no other way)
-        t_stop = min(v.get("t_inflow", math.inf), float(t[-1]))
-        self.q_in = inflow_rate(t, n_in, t_stop)
+        t_start, t_stop = inflow_interval(v, self.derived, float(t[-1]))
+        self.prebuilt_heap = "heap_angle" in v  # the heap settled from t = 0 to t_start
+        # its kinetic energy when the channel tilts: ≈ 0 if it had settled
+        self.ke_at_tilt = float(np.interp(t_start, t, s["ke"])) if self.prebuilt_heap else None
+        self.q_in = inflow_rate(t, n_in, t_stop, t_start)
         self.rates = channel.net_inflow(t, n_in, n_out)
         reached = np.flatnonzero(n_out > 0)
         if reached.size == 0:
             raise AnalysisError(f"{run_dir}: no grain reached the outlet in {t[-1]:.3g} s; run longer")
         self.t_front = float(t[reached[0]])
-        self.inflow = t <= t_stop * (1 + 1e-9)
+        self.inflow = (t <= t_stop * (1 + 1e-9)) & (t >= t_start * (1 - 1e-9))
         if self.user_window is None:
             w = steady.steady_window(t[self.inflow], n_channel[self.inflow], rel_tol=steady_tol)
             if w is None:
@@ -244,7 +265,7 @@ class SSHOpen(RunAnalysis):
         self.window = (t0, t1)
         self.t, self.n_channel, self.n_in, self.n_out = t, n_channel, n_in, n_out
         try:
-            self.region: tuple[float, float] | None = _uniform_region(v, d)
+            self.region: tuple[float, float] | None = _uniform_region(v, d, self.user_region)
             self.region_error = None
         except AnalysisError as exc:  # said after the frame count, as the frames come first
             self.region, self.region_error = None, exc
@@ -254,10 +275,10 @@ class SSHOpen(RunAnalysis):
         self.phi_acc = channel.StreamingPhi(d=d, theta=self.theta)
         n_bins = max(3, int((x_hi - x_lo) / (2 * d)))
         self.surf_acc = channel.StreamingSurfaceProfile(d=d, bins=np.linspace(x_lo, x_hi, n_bins + 1))
-        self.ax_acc = channel.StreamingAlongX(d=d, x_edges=np.linspace(x_lo, x_hi, N_WINDOWS + 1))
+        self.ax_acc = channel.StreamingAlongX(d=d, x_edges=np.linspace(x_lo, x_hi, self.n_windows + 1))
         # The same estimators per time block of the window (errors by batch means).
         self.phi_blocks = [channel.StreamingPhi(d=d, theta=self.theta) for _ in range(ERROR_BLOCKS)]
-        self.ax_blocks = [channel.StreamingAlongX(d=d, x_edges=np.linspace(x_lo, x_hi, N_WINDOWS + 1))
+        self.ax_blocks = [channel.StreamingAlongX(d=d, x_edges=np.linspace(x_lo, x_hi, self.n_windows + 1))
                           for _ in range(ERROR_BLOCKS)]
         self.block_errors: list[str] = []
         self.heap_slab: np.ndarray | None = None
@@ -366,8 +387,8 @@ class SSHOpen(RunAnalysis):
         started = np.flatnonzero(inflow & (area > 0))
         grow = inflow & (t >= (t[started[0]] if started.size else math.inf))
         bcre = None
-        try:
-            bcre = channel.fit_bcre(t[grow], area[grow], t0=None)
+        try:  # (a pre-built heap does not grow from zero: no BCRE growth to fit)
+            bcre = None if self.prebuilt_heap else channel.fit_bcre(t[grow], area[grow], t0=None)
         except (RuntimeError, ValueError):
             pass
         phi_bcre = (float(channel.heap_angle_from_area(bcre.A_inf, L, theta)) if bcre else None)
@@ -410,7 +431,7 @@ class SSHOpen(RunAnalysis):
             **self.provenance(),
             "inflow": {"Q_requested": q_req, "Q_achieved": q_in, "Q_achieved_rel": q_in / q_req,
                        "Q_out_steady": q_out_w, "Q_out_over_Q_in": q_out_w / q_in,
-                       "n_inserted": int(n_in[-1]), "n_out": int(n_out[-1])},
+                       "n_inserted": int(n_in[-1] - n_in[0]), "n_out": int(n_out[-1])},
             "front_at_outlet_s": self.t_front,
             "steady_window": {"t_start_s": t0, "t_end_s": t1, "frames": nf, "criterion": self.criterion},
             "N_steady": float(n_channel[in_w].mean()),
@@ -423,6 +444,11 @@ class SSHOpen(RunAnalysis):
                        "method": f"batch means over {ERROR_BLOCKS} consecutive time blocks of the "
                                  "steady window (each block's own estimators), std/sqrt(n)"},
             "uniform_region_d": [x_lo / d, x_hi / d],
+            "region_given": self.user_region is not None,
+            "start": ({"heap_angle_deg": self.values["heap_angle"], "N_built": int(n_channel[0]),
+                       "settled_until_s": self.derived["t_inflow_start"],
+                       "E_c_at_tilt_J": self.ke_at_tilt}
+                      if self.prebuilt_heap else "empty channel"),
             "phi": {**{k: phis[k] for k in ("phi1", "phi2", "phi3", "spread")},
                     "from_surface": angle.phi, "from_surface_err": angle.phi_err,
                     "v_min_m_per_s": phis["v_min"], "n_grains": phis["n_grains"]},
@@ -459,13 +485,18 @@ class SSHOpen(RunAnalysis):
 
 
 def analyze_run(run_dir: str | Path, *, window: tuple[float, float] | None = None,
-                steady_tol: float | None = None) -> OpenAnalysis:
+                steady_tol: float | None = None, region: tuple[float, float] | None = None,
+                windows: int = N_WINDOWS) -> OpenAnalysis:
     """Analyse a finished ``ssh-open`` run (:class:`SSHOpen`, the module docstring).
 
     ``window``: the steady window [t0, t1] in s (default: found on N(t)); ``steady_tol``: the
-    plateau test's relative tolerance (default the run's ``steady_tol``, else 5 %).
+    plateau test's relative tolerance (default the run's ``steady_tol``, else 5 %);
+    ``region``: (x0, x1) in d, the stretch of channel measured (default: all of it past the
+    jet's transition zone and short of the outlet zone), cut into ``windows`` windows along x
+    for the flowing layer's uniformity and the window acceptance.
     """
-    return SSHOpen(run_dir, window=window, steady_tol=steady_tol).run().results
+    return SSHOpen(run_dir, window=window, steady_tol=steady_tol, region=region,
+                   windows=windows).run().results
 
 
 def write_analysis(a: OpenAnalysis, run_dir: str | Path, *, plots: bool = True) -> Path:

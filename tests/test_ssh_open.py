@@ -172,3 +172,69 @@ def test_interrupted_run_resumes_with_exact_counts(tmp_path, engine):
     assert rec["state"] == "completed" and rec["resumed_from_step"] > 0
     assert rec["checks"]["n_inserted"] == round(SMALL["Q"] * 0.5)
     assert rec["checks"]["n_unaccounted"] == 0
+
+
+#: A small channel started from a pre-built heap: settled 0.3 s normal to the base, then tilted.
+HEAP = {**SMALL, "heap_angle": 60.0, "t_settle": 0.3, "t_end": 0.5}
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"heap_angle": 40.0}, r"heap_angle = 40.*steeper than the channel \(theta = 45"),
+    ({"heap_angle": 85.0}, r"heap_angle = 85.*2 d under the jet \(jet_height = 22d\)"),
+    ({"heap_angle": 60.0, "t_settle": 2.0}, r"t_settle = 2.*before the inflow does"),
+    ({"t_settle": 0.2}, r"t_settle = 0.2: only a pre-built heap settles"),
+])
+def test_bad_heap_is_refused_before_any_engine(tmp_path, bad, match):
+    with pytest.raises(ParameterError, match=match):
+        templater.write_run_dir(params.resolve("ssh-open", {**SMALL, **bad}), "lammps", tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+
+
+def test_heap_sites_lie_inside_the_channel_under_the_plane():
+    # The recipe's count is the engines' (test below); here, its geometry: every site of the
+    # block between the walls, short of the outlet, and the plane's normal pointing down
+    # into the heap at heap_angle − θ from the base normal.
+    import math
+
+    from granflow.decks import recipes
+
+    p = params.resolve("ssh-open", HEAP)
+    d, L, W = p["d"], p["L"], p["W"]
+    heap = recipes.open_heap(p, floor_top=0.5 * d, jet_y0=p["jet_height"])
+    x0, x1, y0, y1, z0, z1 = heap["block"]
+    assert x0 == 0.0 and x1 < L and z0 > 0 and z1 < W and y0 >= 0.5 * d
+    nx, ny, _ = heap["plane_normal"]
+    assert math.degrees(math.atan2(-nx, -ny)) == pytest.approx(60.0 - 45.0)
+    assert heap["top"] / d == pytest.approx(1.0 + 0.5 * 1.02 - 0.5 + 24 * math.tan(math.radians(15)), rel=1e-9)
+    assert 0 < heap["n_heap"] < (x1 / heap["spacing"] + 1) * (y1 / heap["spacing"] + 1) * 4
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("engine", ENGINE_PARAMS)
+def test_prebuilt_heap_settles_then_the_inflow_starts(tmp_path, engine):
+    # Each engine fills exactly the lattice sites the recipe counts; the heap settles with
+    # the inflow off (no grain inserted, its kinetic energy at the tilt below 1 % of m g d
+    # a grain: v_rms < 0.03 m/s, where a falling grain has ~0.3 m/s); after the tilt the
+    # jet runs at the requested Q (the inflow check fits the rate from the tilt on) and
+    # the heap's grains flow downhill (Σ v_x > 0).
+    import numpy as np
+
+    from granflow.decks import recipes
+    from granflow.postproc.series import read_series
+
+    p = params.resolve("ssh-open", HEAP, engine=engine)
+    n_heap = recipes.open_heap(p, floor_top=0.5 * p["d"], jet_y0=p["jet_height"])["n_heap"]
+    out = templater.write_run_dir(p, engine, tmp_path / "run")
+    run(out, progress=False)
+    s = read_series(out, p["dt"])
+    t_tilt = p.derived["t_inflow_start"]
+    settling = s.time < t_tilt - 1e-9
+    assert s["n_channel"][0] == n_heap and s["n_in"][0] == n_heap
+    assert np.all(s["n_in"][settling] == n_heap)
+    k = int(np.searchsorted(s.time, t_tilt - 1e-9))
+    assert s["ke"][k] < 0.01 * n_heap * p["m"] * 9.81 * p["d"]
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["checks"]["n_heap_built"] == n_heap
+    assert rec["checks"]["Q_achieved"] == pytest.approx(SMALL["Q"], rel=0.05)
+    assert rec["checks"]["n_unaccounted"] == 0
+    assert s["vxsum"][-1] > 0
