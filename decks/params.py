@@ -184,6 +184,10 @@ SPECS: dict[str, Spec] = {
     # 2D long-runout avalanche (§7.4.3) and the open supported channel (§7.1)
     "drop_height": _pos("m", "avalanche: height of the slope's top above the horizontal plane "
                         "(the thesis's release height, 1800 d)", "length"),
+    "inertia": Spec("float", "", "avalanche, LAMMPS: each grain's moment of inertia as I/(m R^2), "
+                    "integrated as a rigid body (the thesis's (2/5) m d^2 is 1.6; default: "
+                    "nve/sphere's solid sphere, 0.4)", 0.0, True, 100.0, False,
+                    rule="granflow's bound: 100 m R^2 (a ring is 1)"),
     "v_stop": _pos("m/s", "stop criterion: the run ends when the rms grain speed "
                    "sqrt(2 E_c/(N m)) falls below this"),
     "stop_check_dt": _pos("s", "simulated time between two checks of the stop criterion", "time"),
@@ -845,6 +849,11 @@ def resolve(
             f"seed = {given['seed']}: LIGGGHTS's random generators need a prime > "
             f"{LIGGGHTS_MIN_SEED} (it refuses others at run time); e.g. "
             f"{_next_prime(max(seed, LIGGGHTS_MIN_SEED + 1))}")
+    if "inertia" in values and engine != "lammps":
+        raise ParameterError(
+            f"inertia = {given['inertia']}: a moment of inertia other than the solid sphere's "
+            "needs LAMMPS (fix rigid with a point companion per grain, docs/engines.md); "
+            f"{get_engine(engine).label} integrates grains with nve/sphere only here")
     if "dt" in merged and merged["dt"] is None:  # None would read as "not given"
         _number("dt", None, SPECS["dt"])
     derived = _derive(exp, values, merged.get("dt"), engine, given)

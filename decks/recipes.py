@@ -734,6 +734,44 @@ def _no_restart(p: Params, why: str) -> None:
                              f"{p.experiment.name} cannot resume ({why}); leave it 0")
 
 
+#: A grain's point companion (``inertia``): mass, small enough to leave the body's motion
+#: as the grain's to round-off.
+RIGID_COMPANION_MASS = 1e-12
+#: The rigid bodies' file beside the deck (``fix rigid ... infile``).
+RIGID_INFILE = "bodies.rigid"
+
+
+def rigid_inertia(p: Params, mix: dict[str, Any], x: Any, y: Any, *, n_base: int,
+                  point_type: int) -> dict[str, Any] | None:
+    """Grains with the moment of inertia I = ``inertia`` × m R² (None: unset, nve/sphere's
+    solid sphere, 0.4). Neither engine's nve/sphere takes another inertia and LAMMPS's fix
+    rigid/small refuses one-particle bodies, so each grain i (atom id i) becomes a fix
+    rigid body with a point companion (atom id N + n_base + i: diameter 0, mass
+    RIGID_COMPANION_MASS, excluded from every pair) at its centre; the body file gives
+    each body the grain's mass and centre and I about every axis (only I_zz acts in 2D).
+    The thesis's avalanches use I = (2/5) m d² = 1.6 m R² (§7.4.3)."""
+    if "inertia" not in p.values:
+        return None
+    k = p["inertia"]
+    n = len(x)
+    mass = [float(mix["masses"][t - 1]) for t in mix["types"]]
+    radius = [0.5 * float(mix["diam"][t - 1]) for t in mix["types"]]
+    lines = [f"{n}"] + [
+        f"{i + 1} {mass[i]!r} {float(x[i])!r} {float(y[i])!r} 0.0 " + " ".join([repr(k * mass[i] * radius[i] ** 2)] * 3)
+        + " 0 0 0" + " 0" * 9
+        for i in range(n)]
+    return {
+        "inertia": k,
+        "point_type": point_type,
+        "companion_mass": RIGID_COMPANION_MASS,
+        "first_companion_id": n + n_base + 1,
+        # body of atom id: the grain's own id, or its companion's id − N − n_base
+        "body_formula": f"(id<={n})*id+(id>{n + n_base})*(id-{n + n_base})",
+        "infile": RIGID_INFILE,
+        "infile_text": "\n".join(lines) + "\n",
+    }
+
+
 #: Avalanche start lattice: clearance between the lowest grains and the slope's grain
 #: line, in lattice spacings (beyond the base grains' radius).
 AVALANCHE_CLEARANCE = 1.0
@@ -806,10 +844,12 @@ def avalanche(p: Params) -> dict[str, Any]:
     steps = _total(n_checks * check_every, "t_end rounded up to whole stop checks")
     k = len(mix["diam"])
     base_type = k + 1
+    rigid = rigid_inertia(p, mix, x, y, n_base=len(slope) + len(plane), point_type=k + 2)
     return {
+        "rigid": rigid,
         # types 1..K grains, K+1 base grains, K+2 the floor and the back wall (LIGGGHTS walls)
         "materials": ("grain",) * (k + 1) + ("base",),
-        "n_atom_types": k + 1,
+        "n_atom_types": k + 1 + (1 if rigid else 0),  # (+ the companions' point type)
         "classes": mix["classes"],
         "flow_types": mix["flow_types"],
         "base_type_id": base_type,

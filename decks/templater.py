@@ -217,7 +217,7 @@ def input_files(p: Params) -> dict[str, Any]:
     ``meshes`` (name -> :class:`granflow.wall_meshes.Mesh`) become ``<name>.stl``, each
     checked (no degenerate or duplicate triangles, every node inside the box) with an error
     naming the mesh and the rule; ``molecule_file`` is a one-grain LAMMPS molecule (the
-    template ``fix deposit`` inserts: diameter d, mass m).
+    template ``fix deposit`` inserts: diameter d, mass m); ``rigid`` brings its bodies' file.
     """
     plan = run_plan(p)
     files: dict[str, Any] = {}
@@ -240,6 +240,9 @@ def input_files(p: Params) -> dict[str, Any]:
             files[name] = Path(source).read_bytes()
         except OSError as exc:
             raise ParameterError(f"{source}: cannot be read ({exc.strerror or exc})") from None
+    rigid = plan.get("rigid")
+    if rigid:  # the rigid bodies of grains with another moment of inertia (recipes.rigid_inertia)
+        files[rigid["infile"]] = rigid["infile_text"]
     if "molecule_file" in plan:
         files[plan["molecule_file"]] = (
             f"# granflow: one grain for fix deposit (d = {_num(p['d'])} m, m = {_num(p['m'])} kg)\n"

@@ -152,12 +152,40 @@ def test_start_block_sits_above_the_slope_without_overlaps():
     ({"v_stop": 0.0}, "v_stop must be > 0"),
     ({"drop_height": "0d"}, "drop_height must be > 0"),
     ({"restart_every": 1000}, "cannot resume"),
+    ({"inertia": 0.0}, "inertia must be > 0"),
 ])
 def test_bad_parameters_are_refused(override, match, tmp_path):
     with pytest.raises(P.ParameterError, match=match):
         p = P.resolve("avalanche", override)
         templater.write_run_dir(p, "lammps", tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_another_inertia_is_refused_on_liggghts(tmp_path):
+    with pytest.raises(P.ParameterError, match=r"inertia = 1.6: .*needs LAMMPS"):
+        P.resolve("avalanche", {"inertia": 1.6}, engine="liggghts")
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("inertia", [0.4, 1.6])
+def test_grains_turn_with_the_inertia_asked_for(tmp_path, inertia):
+    # With inertia = k each grain is a rigid body of I = k m R² (the thesis's (2/5) m d² is
+    # k = 1.6): the engine's rotational energy of the bodies (compute erotate/rigid, from the
+    # bodies' own inertia) equals Σ ½ k m R² ω_z² of the dumped grains at the last frame,
+    # to the series' 6 printed digits. (The rigid-body dynamics themselves: a sphere rolling
+    # down a 30° wall reaches g sin θ t/(1 + k) to 5e-5, docs/engines.md.)
+    p = P.resolve("avalanche", {**SHORT, "N": 50, "inertia": inertia})
+    out = templater.write_run_dir(p, "lammps", tmp_path / "run")
+    runner.run(out, progress=False)
+    from granflow.postproc import dump
+    from granflow.postproc.series import read_series
+
+    frames = list(dump.read_frames(next(out.glob("dump.atoms*"))))
+    f = frames[-1]
+    s = read_series(out, p["dt"])
+    assert s.step[-1] == f.timestep and f["id"].size == 50
+    e_rot = 0.5 * inertia * np.sum(f["mass"] * f["radius"] ** 2 * f["omegaz"] ** 2)
+    assert e_rot > 0 and s["erot"][-1] == pytest.approx(e_rot, rel=1e-5)
 
 
 # ---------------------------------------------------------------- synthetic arrays
