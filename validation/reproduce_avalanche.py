@@ -78,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--L", default="1600d", help="length of the horizontal plane")
     ap.add_argument("--phi", type=float, default=45.0)
     ap.add_argument("--seed", type=int, default=20011)
+    ap.add_argument("--inertia", type=float, default=None,
+                    help="I/(m R^2) of the grains (the thesis's (2/5) m d^2: 1.6; LAMMPS; default "
+                         "the solid sphere's 0.4)")
     ap.add_argument("--out", default=str(HERE / "avalanche"))
     args = ap.parse_args(argv)
     work = Path(args.work) / args.engine
@@ -86,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
         ov = {"N": n, "drop_height": args.drop_height, "L": args.L, "phi": args.phi,
               "seed": args.seed, "t_end": 20.0}
         name = f"N{n}-H{args.drop_height}-phi{args.phi:g}"
+        if args.inertia is not None:
+            ov["inertia"] = args.inertia
+            name += f"-I{args.inertia:g}"
         dirs.append(runner.ensure_run("avalanche", ov, args.engine, work / name, np=args.np))
     rep_dir = work / "report"
     rep = avalanche.write_report(dirs, rep_dir)
@@ -99,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         "# 2D avalanches: α, β, ⟨v⟩_max and L_max vs N (thesis §7.4.3, figs. 7.17-7.19)", "",
         f"Engine: {r0['engine_version']}; regenerate with "
         f"`python -m granflow.validation.reproduce_avalanche --engine {args.engine} "
-        f"--N {' '.join(map(str, sorted(args.N)))} --drop-height {args.drop_height} --L {args.L}`.",
+        f"--N {' '.join(map(str, sorted(args.N)))} --drop-height {args.drop_height} --L {args.L}"
+        f"{f' --inertia {args.inertia:g}' if args.inertia is not None else ''}`.",
         "",
         f"Set-up: a mass of N grains at rest on a rough slope at φ = {v['phi']:g}° (tan φ = "
         f"{math.tan(math.radians(v['phi'])):.3f}) of height {v['drop_height'] / d:.0f} d ending on a "
@@ -107,7 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         f"(§7.4.3): d = 4 mm, mean mass 0.16 g, ±{v['polydispersity']:.0%} in size, k_n = "
         f"{v['kn']:g} N/m, γ_n = {v['gamma_n']:g} kg/s (e_n = {dv['e_n']:.3f}), γ_t = "
         f"{v['gamma_t']:g} kg/s, μ = {v['mu']:g}, dt = {dv['dt']:.3g} s; moment of inertia "
-        "(2/5) m R² (the thesis states four times that). One seed per N.", "",
+        + ("(2/5) m R² (the thesis states four times that)" if "inertia" not in v else
+           f"{v['inertia']:g} m R² (the thesis's (2/5) m d² is 1.6 m R²; fix rigid bodies)")
+        + ". One seed per N.", "",
         "α = H_max/L_max (highest initial grain centre − lowest final one, over most downstream "
         "final − most upstream initial), β = H/L of the centre of mass, ⟨v⟩_max = max over time "
         "of the mean speed per grain, v_ff = sqrt(2 g y_cm,0) the free-fall speed from the "

@@ -52,7 +52,7 @@ REQUIRED_IDS = (
 #: Per-area extra fields, by id prefix.
 EXTRAS = {"open_": ("heap_depth_over_h",), "avalanche_": ("runout_capped",)}
 #: Result files this module reads itself (never merged as ``rows``).
-OWN_INPUTS = ("ssh_open.json", "ssh_periodic.json", "supported.json", "avalanche.json",
+OWN_INPUTS = ("ssh_open.json", "ssh_open_heap.json", "ssh_periodic.json", "supported.json", "avalanche.json",
               "dt_comparison.json", "newton_column.json", "reproductions.json",
               "supported_start.json", "avalanche_long.json", "periodic_start.json")
 NO_BLOCK_ERR = "fit standard error only: the run predates the time-correlated (block) errors"
@@ -90,7 +90,87 @@ def _missing(id_: str, quantity: str, section: str, thesis: tuple, unit: str, so
 
 # -- open channel (§5.2.1) --------------------------------------------------------------
 
-def open_rows(so: dict[str, Any] | None) -> list[dict[str, Any]]:
+def _phi_mean(rec: dict[str, Any]) -> float:
+    return sum(rec["phi"][k] for k in ("phi1", "phi2", "phi3")) / 3
+
+
+def _phi_block_err(rec: dict[str, Any]) -> float | None:
+    e = [rec["errors"].get(f"phi{i}_err_block") for i in (1, 2, 3)]
+    e = [x for x in e if x is not None and math.isfinite(x)]
+    return max(e) if e else None
+
+
+def open_heap_rows(hp: dict[str, Any], so: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """The open-channel rows from the pre-built-heap channels (ssh_open_heap.json): φ of
+    the longest channel over its deep-heap region, φ(L) extrapolated to the thesis's 500 d,
+    and Q_per/Q at that φ; the 60 d channel (ssh_open.json) is named as the earlier try."""
+    th_phi = (59.0, 1.0)
+    th_q = (9400 / 9000, round((10100 - 8800) / 2 / 9000, 3))
+    chans = sorted(hp["channels"], key=lambda c: c["L_d"])
+    c = chans[-1]
+    o = c["record"]
+    v, dv, acc = o["parameters"], o["derived"], o["window_acceptance"]
+    d = v["d"]
+    phi, err = _phi_mean(o), _phi_block_err(o)
+    pl = hp["phi_of_L"]
+    scale = _scale(round(o["N_steady"]), round(v["L"] / d, 1), round(v["W"] / d, 2), v["kn"], dv["dt"])
+    per_len = "; ".join(
+        f"L = {x['L_d']:.0f} d: φ = {_phi_mean(x['record']):.2f} ± {_phi_block_err(x['record']) or math.nan:.2f}° "
+        f"over x = {'%.0f–%.0f d' % tuple(x['region_d']) if x['region_d'] else 'the whole channel (no stretch 2h deep)'}, "
+        f"heap {x['record']['window_acceptance']['heap_depth_over_h']:.2f} h deep, V_surface varying "
+        f"{100 * x['record']['window_acceptance']['v_surface_variation']:.0f} %, window "
+        f"{'accepted' if x['record']['window_acceptance']['accepted'] else 'refused (' + '; '.join(x['record']['window_acceptance']['refused_because']) + ')'}"
+        for x in chans)
+    drift = "; ".join(
+        f"L = {x['L_d']:.0f} d: " + ", ".join(f"{q['phi1']:.1f}" for q in x["phi_of_t"] if "phi1" in q)
+        for x in chans)
+    extrap = (f" A line in 1/L through the channels gives φ({pl['L_target_d']:.0f} d) = "
+              f"{pl['phi_at_target']:.2f} ± {pl['phi_at_target_err']:.2f}° (φ(∞) = {pl['phi_inf']:.2f}°)."
+              if "phi_at_target" in pl else "")
+    start = o["start"]
+    setup = (f"θ = {v['theta']:g}°, W = 5d, heaps built at {start['heap_angle_deg']:g}° and settled "
+             f"{start['settled_until_s']:g} s normal to the base before the tilt, {v['t_end']:g} s a run")
+    earlier = ""
+    if so is not None:
+        e, old = so["open"], open_rows(so)[0]
+        earlier = (f" The earlier {e['parameters']['L'] / d:.0f} d channel at θ = "
+                   f"{e['parameters']['theta']:g}° (ssh_open.json) gave {old['measured']:.1f}° on "
+                   f"its rough base (heap {old['heap_depth_over_h']:.2f} h deep).")
+    agree = err is not None and abs(phi - th_phi[0]) <= math.hypot(th_phi[1], err)
+    agree_500 = ("phi_at_target" in pl and
+                 abs(pl["phi_at_target"] - th_phi[0]) <= math.hypot(th_phi[1], pl["phi_at_target_err"]))
+    status = ("reproduced" if acc["accepted"] and agree and agree_500 else
+              "partly" if agree or agree_500 else "not reproduced")
+    why = (f"{phi:.2f}° against 59 ± 1° ({setup}). {per_len}. φ1 in 1 s windows from the tilt: "
+           f"{drift}.{extrap}{earlier}")
+    nxt = ("the same channel at L = 300 and 500 d from pre-built heaps (sweeps/thesis-scale/"
+           "ssh-open-W5-Q9000.toml), runs long enough that φ1(t) is flat, and a heap built above "
+           "the expected φ beside one built below it (the steady φ must not depend on the start)")
+    kind = ("batch means over time blocks of the steady window (largest of φ1–φ3, longest channel)")
+    rows = [_row("open_phi_W5_Q9000", "free-surface angle φ (mean of φ1–φ3), open channel W = 5d, "
+                 "Q = 9000 grains/s, μ = 0.8", "§5.2.1 Fig. 5.16", th_phi, phi, err, "deg", scale,
+                 o["run"]["wall_time_s"], o["engine"], status, why, nxt,
+                 heap_depth_over_h=acc["heap_depth_over_h"], error_kind=kind)]
+    per = hp["periodic"]
+    q, q_err = hp["Q_per_over_Q"], hp.get("Q_per_over_Q_err")
+    q_agree = abs(q - th_q[0]) <= math.hypot(th_q[1], q_err or 0.0)
+    rows.append(_row("open_Qper_over_Q", "Q of the periodic cell at the open channel's φ, over "
+                     "the open channel's Q", "§5.2.2", th_q, q, q_err, "", scale,
+                     o["run"]["wall_time_s"], o["engine"],
+                     "reproduced" if acc["accepted"] and q_agree else "partly" if q_agree else "not reproduced",
+                     f"{q:.3f} against 1.044: the periodic cell (W = 5d, L = 10d, {per['N']} grains) at the "
+                     f"L = {c['L_d']:.0f} d channel's φ = {per['phi']:g}° carries {per['Q_per']:.0f} "
+                     "grains/s against the open channel's 9000. The periodic cell's own excess at 59° "
+                     "(periodic_Q_W5_59deg) is in this ratio too.",
+                     "the periodic cell's excess first (periodic_Q_W5_59deg), then the ratio at the "
+                     "open channel's converged φ", heap_depth_over_h=acc["heap_depth_over_h"],
+                     error_kind="the periodic cell's block error on Q_per (the open Q is exact)"))
+    return rows
+
+
+def open_rows(so: dict[str, Any] | None, hp: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    if hp is not None:
+        return open_heap_rows(hp, so)
     th_phi = (59.0, 1.0)
     th_q = (9400 / 9000, round((10100 - 8800) / 2 / 9000, 3))
     if so is None:
@@ -620,7 +700,7 @@ def check_table(table: dict[str, Any]) -> list[str]:
 
 
 BUILDERS: tuple[tuple[str, Callable[..., list[dict[str, Any]]], tuple[str, ...]], ...] = (
-    ("open", open_rows, ("ssh_open.json",)),
+    ("open", open_rows, ("ssh_open.json", "ssh_open_heap.json")),
     ("periodic", periodic_rows, ("ssh_periodic.json", "dt_comparison.json", "periodic_start.json")),
     ("ssh", ssh_equation_rows, ("ssh_periodic.json",)),
     ("supported", supported_rows, ("supported.json", "supported_start.json")),
