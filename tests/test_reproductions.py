@@ -198,3 +198,26 @@ def test_every_reproduction_script_imports(module):
     import importlib
 
     importlib.import_module(f"granflow.validation.{module}")
+
+
+def test_deep_heap_region_is_the_longest_run_of_deep_windows():
+    from granflow.validation import reproduce_open_heap as roh
+
+    rec = {"uniform_region_d": [10.0, 70.0], "flowing_layer": {"x_d": [0] * 6},
+           "window_acceptance": {"heap_depth_over_h_by_window": [2.5, 1.9, 2.2, 2.1, 2.0, 1.0]}}
+    assert roh.deep_heap_region(rec) == pytest.approx((30.0, 60.0))  # windows 3-5 of 10 d each
+    rec["window_acceptance"]["heap_depth_over_h_by_window"] = [1.0] * 6
+    assert roh.deep_heap_region(rec) is None
+
+
+def test_phi_of_length_is_a_line_in_inverse_length():
+    from granflow.validation import reproduce_open_heap as roh
+
+    def chan(L, phi):
+        return {"L_d": L, "record": {"phi": {"phi1": phi, "phi2": phi, "phi3": phi},
+                                     "errors": {"phi1_err_block": 0.1}}}
+    # phi = 59 + 600/L: 64 at 120 d, 62 at 200 d; at 500 d 60.2, at infinity 59
+    out = roh.phi_of_length([chan(120.0, 64.0), chan(200.0, 62.0)], 500.0)
+    assert out["phi_inf"] == pytest.approx(59.0) and out["phi_at_target"] == pytest.approx(60.2)
+    # two points: the extrapolation's error propagates both runs' errors (a lever beyond 1)
+    assert out["phi_at_target_err"] > 0.1

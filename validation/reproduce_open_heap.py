@@ -38,8 +38,11 @@ BASE = {"W": "5d", "theta": 38.0, "Q": 9000.0, "heap_angle": 64.0, "t_settle": 0
         "jet_length": "8d", "t_end": 8.0, "dump_dt": 0.1, "series_dt": 0.01,
         "restart_every": 200000}
 #: Per length: the jet above the built heap's top plus a flowing layer (≈ 16d) and margin.
+#: The 120 d heap, built at 64°, settled at 56.6° and grew to ≈ 62.5° in 5 s; the 200 d one
+#: is built at 70° (settling to ≈ 61°) so that it starts near the steady angle, as its
+#: growth time (∝ L²) is ≈ 3× longer, and runs 6 s (what this machine affords).
 LENGTHS = {"L120": {"L": "120d", "H": "100d", "jet_height": "80d"},
-           "L200": {"L": "200d", "H": "140d", "jet_height": "115d"}}
+           "L200": {"L": "200d", "H": "150d", "jet_height": "135d", "heap_angle": 70.0, "t_end": 6.0}}
 THESIS = {"phi": 59.0, "phi_err": 1.0, "L_d": 500.0,
           "source": "§5.2.1 Fig. 5.16 (W = 5d, L = 500d, Q = 9000 part/s, μ = 0.8: φ = 59° ± 1°)"}
 
@@ -56,6 +59,8 @@ def runs(work: Path, engine: str, np_: int) -> dict[str, Path]:
 SCAN_WINDOWS = 12
 #: φ1 against time: the analysis over consecutive windows of this length from the tilt on.
 PHI_OF_T_S = 1.0
+#: Without a plateau of N(t) the channel is measured over its last LAST_S seconds.
+LAST_S = 2.0
 #: The periodic cell at the longest channel's φ (as reproduce_open.py): Q_per/Q.
 PERIODIC = {"W": "5d", "L": "10d", "N": 2400, "kn": 4000.0, "e_n": 0.4, "t_end": 3.0,
             "dump_dt": 0.02, "steady_tol": 0.15}
@@ -80,12 +85,18 @@ def deep_heap_region(rec: dict[str, Any]) -> tuple[float, float] | None:
 
 def measure(run_dir: Path) -> dict[str, Any]:
     """One channel: the scan, the deep-heap region, its analysis and φ1(t)."""
-    scan = ssh_open.analyze_run(run_dir, windows=SCAN_WINDOWS).record
+    try:
+        scan = ssh_open.analyze_run(run_dir, windows=SCAN_WINDOWS).record
+        window, steady = None, "N(t) plateau"
+    except ssh_open.AnalysisError as exc:  # N(t) still rising or falling: say so, measure the end
+        t_end = json.loads((run_dir / "params.json").read_text())["values"]["t_end"]
+        window, steady = (t_end - LAST_S, t_end), f"no steady state ({exc}); the last {LAST_S:g} s"
+        scan = ssh_open.analyze_run(run_dir, windows=SCAN_WINDOWS, window=window).record
     region = deep_heap_region(scan)
-    a = ssh_open.analyze_run(run_dir, region=region) if region else None
+    a = ssh_open.analyze_run(run_dir, region=region, window=window) if region else None
     if a is not None:
         ssh_open.write_analysis(a, run_dir)
-    r = (a or ssh_open.analyze_run(run_dir)).record
+    r = (a or ssh_open.analyze_run(run_dir, window=window)).record
     t_tilt, t_end = r["derived"]["t_inflow_start"], r["parameters"]["t_end"]
     phi_t = []
     for t0 in np.arange(t_tilt, t_end - 0.5 * PHI_OF_T_S, PHI_OF_T_S):
@@ -101,7 +112,7 @@ def measure(run_dir: Path) -> dict[str, Any]:
             "scan": {"x_d": scan["flowing_layer"]["x_d"], "H_d": scan["flowing_layer"]["H_d"],
                      "h_d": scan["flowing_layer"]["h_d"],
                      "heap_depth_over_h": scan["window_acceptance"]["heap_depth_over_h_by_window"]},
-            "region_d": region, "phi_of_t": phi_t}
+            "region_d": region, "phi_of_t": phi_t, "steady": steady}
 
 
 def phi_of_length(chans: list[dict[str, Any]], L_target: float) -> dict[str, Any]:

@@ -54,7 +54,8 @@ EXTRAS = {"open_": ("heap_depth_over_h",), "avalanche_": ("runout_capped",)}
 #: Result files this module reads itself (never merged as ``rows``).
 OWN_INPUTS = ("ssh_open.json", "ssh_open_heap.json", "ssh_periodic.json", "supported.json", "avalanche.json",
               "dt_comparison.json", "newton_column.json", "reproductions.json",
-              "supported_start.json", "avalanche_long.json", "periodic_start.json")
+              "supported_start.json", "avalanche_long.json", "periodic_start.json",
+              "avalanche_inertia.json")
 NO_BLOCK_ERR = "fit standard error only: the run predates the time-correlated (block) errors"
 
 
@@ -483,10 +484,21 @@ def supported_rows(su: dict[str, Any] | None, start: dict[str, Any] | None = Non
 
 # -- avalanches (§7.4.3) ----------------------------------------------------------------
 
-def avalanche_rows(av: dict[str, Any] | None, av_long: dict[str, Any] | None = None
-                   ) -> list[dict[str, Any]]:
+def _inertia_words(av: dict[str, Any], av_i: dict[str, Any] | None, key: str) -> str:
+    """The same N with the thesis's inertia (avalanche_inertia.json) beside the sphere's."""
+    if av_i is None:
+        return ""
+    sphere = {r["N"]: r for r in av["rows"]}
+    pts = [f"N = {r['N']}: {r[key]:.3f} (sphere {sphere[r['N']][key]:.3f})"
+           for r in sorted(av_i["rows"], key=lambda r: r["N"]) if r["N"] in sphere]
+    return (f" With the thesis's I = (2/5) m d² = 1.6 m R² (avalanche_inertia.json, the same "
+            f"set-up): {'; '.join(pts)}." if pts else "")
+
+
+def avalanche_rows(av: dict[str, Any] | None, av_long: dict[str, Any] | None = None,
+                   av_inertia: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """From ``avalanche_long.json`` (the runs on a plane long enough, when present) else
-    ``avalanche.json``."""
+    ``avalanche.json``; ``avalanche_inertia.json``: the same runs with the thesis's inertia."""
     cmd = "make reproduce-avalanche"
     av = av_long or av
     specs = (("avalanche_alpha_trend", "alpha", "dα/d ln N of α = H_max/L_max"),
@@ -528,13 +540,11 @@ def avalanche_rows(av: dict[str, Any] | None, av_long: dict[str, Any] | None = N
                         (None, None, -1), slope, err, "per ln N", scale, None, av["engine"], status,
                         f"slope {slope:+.3f}{'' if err is None else f' ± {err:.3f}'} per ln N "
                         f"({', '.join(f'{r[key]:.3f}' for r in rows_)}); the thesis: decreases with N. "
-                        + "; ".join(reasons) + ".",
-                        "a plane long enough that no grain reaches its end (runout_capped false in "
-                        "every run), N up to ≥ 20 000 (sweeps/thesis-scale/avalanche-N.toml), α and β "
-                        "against ln N beside Figs. 7.17–7.19; the thesis's I = (2/5) m d² (four times the "
-                        "solid-sphere (2/5) m R² used here) needs a per-grain moment of inertia, which "
-                        "neither engine's nve/sphere takes (untried route: LAMMPS fix rigid/small with "
-                        "per-body inertia from an infile)",
+                        + "; ".join(reasons) + "." + _inertia_words(av, av_inertia, key),
+                        "N up to ≥ 20 000 from the thesis's 1800 d on a plane long enough that no grain "
+                        "reaches its end, with the thesis's I = (2/5) m d² (sweeps/thesis-scale/"
+                        "avalanche-N.toml: inertia = 1.6, LAMMPS fix rigid bodies), α and β against ln N "
+                        "beside Figs. 7.17–7.19",
                         runout_capped=capped, error_kind="none: one seed per N" if err is None
                         else "least-squares slope error"))
     ratios = [r["v_mean_max_m_per_s"] / r["v_free_fall_m_per_s"] for r in rows_
@@ -704,7 +714,7 @@ BUILDERS: tuple[tuple[str, Callable[..., list[dict[str, Any]]], tuple[str, ...]]
     ("periodic", periodic_rows, ("ssh_periodic.json", "dt_comparison.json", "periodic_start.json")),
     ("ssh", ssh_equation_rows, ("ssh_periodic.json",)),
     ("supported", supported_rows, ("supported.json", "supported_start.json")),
-    ("avalanche", avalanche_rows, ("avalanche.json", "avalanche_long.json")),
+    ("avalanche", avalanche_rows, ("avalanche.json", "avalanche_long.json", "avalanche_inertia.json")),
     ("newton", newton_rows, ("newton_column.json",)),
 )
 
