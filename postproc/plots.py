@@ -702,7 +702,7 @@ def wave_diagram(dH, x, t, path: str | Path, *, speeds: WaveSpeeds | tuple[float
     if speeds is not None:
         v_surf, v_up = (speeds.v_surf, speeds.v_up) if isinstance(speeds, WaveSpeeds) else speeds
         xc, tc = 0.5 * (x[0] + x[-1]), 0.5 * (t[0] + t[-1])
-        for v, style, name in ((v_surf, "k-", "v_surf"), (v_up, "--", "v_up")):
+        for v, style, name in ((v_surf, "-", "v_surf"), (v_up, "--", "v_up")):
             if np.isfinite(v) and v != 0:
                 tt = np.array([t[0], t[-1]])
                 xx = xc + v * (tt - tc)
