@@ -40,9 +40,9 @@ BASE = {"W": "5d", "theta": 38.0, "Q": 9000.0, "heap_angle": 64.0, "t_settle": 0
 #: Per length: the jet above the built heap's top plus a flowing layer (≈ 16d) and margin.
 #: The 120 d heap, built at 64°, settled at 56.6° and grew to ≈ 62.5° in 5 s; the 200 d one
 #: is built at 70° (settling to ≈ 61°) so that it starts near the steady angle, as its
-#: growth time (∝ L²) is ≈ 3× longer, and runs 6 s (what this machine affords).
+#: growth time (∝ L²) is ≈ 3× longer, and runs 4 s (what this session affords).
 LENGTHS = {"L120": {"L": "120d", "H": "100d", "jet_height": "80d"},
-           "L200": {"L": "200d", "H": "150d", "jet_height": "135d", "heap_angle": 70.0, "t_end": 6.0}}
+           "L200": {"L": "200d", "H": "150d", "jet_height": "135d", "heap_angle": 70.0, "t_end": 4.0}}
 THESIS = {"phi": 59.0, "phi_err": 1.0, "L_d": 500.0,
           "source": "§5.2.1 Fig. 5.16 (W = 5d, L = 500d, Q = 9000 part/s, μ = 0.8: φ = 59° ± 1°)"}
 
