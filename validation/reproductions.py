@@ -116,21 +116,27 @@ def open_heap_rows(hp: dict[str, Any], so: dict[str, Any] | None) -> list[dict[s
     pl = hp["phi_of_L"]
     scale = _scale(round(o["N_steady"]), round(v["L"] / d, 1), round(v["W"] / d, 2), v["kn"], dv["dt"])
     per_len = "; ".join(
-        f"L = {x['L_d']:.0f} d: φ = {_phi_mean(x['record']):.2f} ± {_phi_block_err(x['record']) or math.nan:.2f}° "
+        f"L = {x['L_d']:.0f} d (heap built at {x['record']['start']['heap_angle_deg']:g}°, "
+        f"{x['record']['parameters']['t_end']:g} s, {x['record']['N_steady']:.0f} grains; "
+        f"{x.get('steady', 'N(t) plateau')}): φ = {_phi_mean(x['record']):.2f} ± {_phi_block_err(x['record']) or math.nan:.2f}° "
         f"over x = {'%.0f–%.0f d' % tuple(x['region_d']) if x['region_d'] else 'the whole channel (no stretch 2h deep)'}, "
         f"heap {x['record']['window_acceptance']['heap_depth_over_h']:.2f} h deep, V_surface varying "
         f"{100 * x['record']['window_acceptance']['v_surface_variation']:.0f} %, window "
         f"{'accepted' if x['record']['window_acceptance']['accepted'] else 'refused (' + '; '.join(x['record']['window_acceptance']['refused_because']) + ')'}"
         for x in chans)
+    def last_rise(x: dict[str, Any]) -> float:
+        pts = [q["phi1"] for q in x["phi_of_t"] if "phi1" in q]
+        return pts[-1] - pts[-2] if len(pts) >= 2 else math.nan
+
     drift = "; ".join(
         f"L = {x['L_d']:.0f} d: " + ", ".join(f"{q['phi1']:.1f}" for q in x["phi_of_t"] if "phi1" in q)
-        for x in chans)
+        + f" (last step {last_rise(x):+.2f}°)" for x in chans)
     extrap = (f" A line in 1/L through the channels gives φ({pl['L_target_d']:.0f} d) = "
-              f"{pl['phi_at_target']:.2f} ± {pl['phi_at_target_err']:.2f}° (φ(∞) = {pl['phi_inf']:.2f}°)."
+              f"{pl['phi_at_target']:.2f} ± {pl['phi_at_target_err']:.2f}° (φ(∞) = {pl['phi_inf']:.2f}°; "
+              "the ± is the block errors' only, not the runs' drift)."
               if "phi_at_target" in pl else "")
-    start = o["start"]
-    setup = (f"θ = {v['theta']:g}°, W = 5d, heaps built at {start['heap_angle_deg']:g}° and settled "
-             f"{start['settled_until_s']:g} s normal to the base before the tilt, {v['t_end']:g} s a run")
+    setup = (f"θ = {v['theta']:g}°, W = 5d, k_n = {v['kn']:g} N/m, heaps settled "
+             f"{o['start']['settled_until_s']:g} s normal to the base before the tilt")
     earlier = ""
     if so is not None:
         e, old = so["open"], open_rows(so)[0]
