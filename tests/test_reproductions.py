@@ -57,9 +57,10 @@ def test_no_reproduced_row_lies_outside_the_combined_error(table):
 
 def test_known_disagreements_are_not_marked_reproduced(table):
     by = {r["id"]: r for r in table["rows"]}
-    # φ = 70.7° against 59 ± 1° from a window whose heap is thinner than h.
-    assert by["open_phi_W5_Q9000"]["status"] == "not reproduced"
-    assert by["open_phi_W5_Q9000"]["heap_depth_over_h"] < 2
+    # φ from pre-built-heap channels whose window the analysis refused (the flow's V_surface
+    # varies by > 5 % along it): never "reproduced", and the row says why.
+    assert by["open_phi_W5_Q9000"]["status"] != "reproduced"
+    assert "window refused" in by["open_phi_W5_Q9000"]["why"]
     # The refuted cause (the time step) is never offered as the explanation.
     why = by["periodic_Q_W5_59deg"]["why"]
     assert "Not the time step" in why or "dt" not in why

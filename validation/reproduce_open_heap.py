@@ -93,7 +93,12 @@ def measure(run_dir: Path) -> dict[str, Any]:
         window, steady = (t_end - LAST_S, t_end), f"no steady state ({exc}); the last {LAST_S:g} s"
         scan = ssh_open.analyze_run(run_dir, windows=SCAN_WINDOWS, window=window).record
     region = deep_heap_region(scan)
-    a = ssh_open.analyze_run(run_dir, region=region, window=window) if region else None
+    # The region is measured in the scan's own windows: wide windows along a sloping heap
+    # smear H and h (a 50 d window spans ≈ 20 d of free-surface height here).
+    lo, hi = scan["uniform_region_d"]
+    n_win = (max(1, round((region[1] - region[0]) / ((hi - lo) / SCAN_WINDOWS))) if region
+             else ssh_open.N_WINDOWS)
+    a = ssh_open.analyze_run(run_dir, region=region, window=window, windows=n_win) if region else None
     if a is not None:
         ssh_open.write_analysis(a, run_dir)
     r = (a or ssh_open.analyze_run(run_dir, window=window)).record
@@ -156,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {"channels": chans, "phi_of_L": phi_of_length(chans, THESIS["L_d"]),
               "periodic": {"phi": phi, "run": str(per_dir), "Q_per": fr["Q_particles_per_s"],
                            "Q_per_err": fr.get("Q_err_block"), "N": pa.record["N"]},
-              "Q_per_over_Q": ratio.value, "Q_per_over_Q_err": ratio.error,
+              "Q_per_over_Q": ratio.value, "Q_per_over_Q_err": ratio.err,
               "thesis": THESIS, "engine": args.engine, "set_up": {**BASE, "lengths": LENGTHS}}
     atomic_write_text(args.out / "ssh_open_heap.json", json.dumps(result, indent=2, default=float) + "\n")
     atomic_write_text(args.out / "ssh_open_heap.md", report(result))
