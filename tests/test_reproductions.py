@@ -57,10 +57,12 @@ def test_no_reproduced_row_lies_outside_the_combined_error(table):
 
 def test_known_disagreements_are_not_marked_reproduced(table):
     by = {r["id"]: r for r in table["rows"]}
-    # φ from pre-built-heap channels whose window the analysis refused (the flow's V_surface
-    # varies by > 5 % along it): never "reproduced", and the row says why.
-    assert by["open_phi_W5_Q9000"]["status"] != "reproduced"
-    assert "window refused" in by["open_phi_W5_Q9000"]["why"]
+    # The open channel's φ counts as reproduced only from a window the analysis accepted
+    # (heap ≥ 2h deep, V_surface within 5 %); Q_per/Q (1.29 against 1.044 ± 0.072) is not.
+    phi = by["open_phi_W5_Q9000"]
+    if phi["status"] == "reproduced":
+        assert "window accepted" in phi["why"] and phi["heap_depth_over_h"] >= 2 - 1e-9
+    assert by["open_Qper_over_Q"]["status"] == "not reproduced"
     # The refuted cause (the time step) is never offered as the explanation.
     why = by["periodic_Q_W5_59deg"]["why"]
     assert "Not the time step" in why or "dt" not in why
@@ -69,7 +71,7 @@ def test_known_disagreements_are_not_marked_reproduced(table):
 
 def test_check_catches_a_dishonest_row(table):
     t = copy.deepcopy(table)
-    r = next(r for r in t["rows"] if r["id"] == "open_phi_W5_Q9000")
+    r = next(r for r in t["rows"] if r["id"] == "mu_eff_mu0")  # 0.027 against 0.27
     r["status"] = "reproduced"
     assert any("combined error" in p for p in rep.check_table(t))
     del t["rows"][0]["why"]
@@ -222,3 +224,13 @@ def test_phi_of_length_is_a_line_in_inverse_length():
     assert out["phi_inf"] == pytest.approx(59.0) and out["phi_at_target"] == pytest.approx(60.2)
     # two points: the extrapolation's error propagates both runs' errors (a lever beyond 1)
     assert out["phi_at_target_err"] > 0.1
+
+
+def test_established_region_starts_where_the_surface_speed_has_settled():
+    from granflow.validation import reproduce_open_heap as roh
+
+    rec = {"uniform_region_d": [10.0, 110.0],
+           "flowing_layer": {"v_surface_m_per_s": [1.4, 1.6, 1.75, 1.85, 1.88, 1.9, 1.89, 1.91, 1.9, 1.9]}}
+    assert roh.established_region(rec, 10) == pytest.approx((50.0, 110.0))  # 1.85 is 2.6 % off, 1.88 1.1 %
+    rec["flowing_layer"]["v_surface_m_per_s"] = [1.0] * 9 + [2.0]
+    assert roh.established_region(rec, 10) is None

@@ -83,6 +83,25 @@ def deep_heap_region(rec: dict[str, Any]) -> tuple[float, float] | None:
     return None if n == 0 else (float(edges[first]), float(edges[first + n]))
 
 
+#: The established flow: the windows of the deep-heap stretch from the first whose V_surface
+#: is within ESTABLISHED_TOL of the stretch's last window (the flow accelerates over its first
+#: tens of d past the jet, much longer than the analysis' 5 d transition zone).
+ESTABLISHED_TOL = 0.025
+
+
+def established_region(rec: dict[str, Any], n_windows: int) -> tuple[float, float] | None:
+    """(x0, x1) in d: the part of the measured stretch (``rec``, in ``n_windows`` windows)
+    from the first window whose V_surface is within ESTABLISHED_TOL of the last window's
+    (None when that leaves fewer than 2 windows)."""
+    lo, hi = rec["uniform_region_d"]
+    vs = np.asarray(rec["flowing_layer"]["v_surface_m_per_s"], dtype=float)
+    near = np.abs(vs / vs[-1] - 1) <= ESTABLISHED_TOL
+    first = int(np.argmax(near))
+    if n_windows - first < 2:
+        return None
+    return (float(lo + first * (hi - lo) / n_windows), float(hi))
+
+
 def measure(run_dir: Path) -> dict[str, Any]:
     """One channel: the scan, the deep-heap region, its analysis and φ1(t)."""
     try:
@@ -102,6 +121,15 @@ def measure(run_dir: Path) -> dict[str, Any]:
     if a is not None:
         ssh_open.write_analysis(a, run_dir)
     r = (a or ssh_open.analyze_run(run_dir, window=window)).record
+    est = established_region(r, n_win) if a is not None else None
+    established = None
+    if est:
+        n_est = max(1, round((est[1] - est[0]) / ((hi - lo) / SCAN_WINDOWS)))
+        e = ssh_open.analyze_run(run_dir, region=est, window=window, windows=n_est).record
+        established = {"region_d": est, "phi": {k: e["phi"][k] for k in ("phi1", "phi2", "phi3")},
+                       "phi1_err_block": e["errors"]["phi1_err_block"],
+                       "window_acceptance": e["window_acceptance"],
+                       "h_mean_d": e["flowing_layer"]["h_mean_d"]}
     t_tilt, t_end = r["derived"]["t_inflow_start"], r["parameters"]["t_end"]
     phi_t = []
     for t0 in np.arange(t_tilt, t_end - 0.5 * PHI_OF_T_S, PHI_OF_T_S):
@@ -117,7 +145,7 @@ def measure(run_dir: Path) -> dict[str, Any]:
             "scan": {"x_d": scan["flowing_layer"]["x_d"], "H_d": scan["flowing_layer"]["H_d"],
                      "h_d": scan["flowing_layer"]["h_d"],
                      "heap_depth_over_h": scan["window_acceptance"]["heap_depth_over_h_by_window"]},
-            "region_d": region, "phi_of_t": phi_t, "steady": steady}
+            "region_d": region, "phi_of_t": phi_t, "steady": steady, "established": established}
 
 
 def phi_of_length(chans: list[dict[str, Any]], L_target: float) -> dict[str, Any]:
@@ -149,7 +177,11 @@ def main(argv: list[str] | None = None) -> int:
     chans = [measure(p) for p in dirs.values()]
     longest = max(chans, key=lambda c: c["L_d"])
     r = longest["record"]
-    phi = round(float(np.mean([r["phi"][k] for k in ("phi1", "phi2", "phi3")])), 1)
+    # the periodic cell at the channel's φ: its established flow's when that window is accepted
+    est = longest.get("established")
+    phis = (est["phi"] if est and est["window_acceptance"]["accepted"] else
+            {k: r["phi"][k] for k in ("phi1", "phi2", "phi3")})
+    phi = round(float(np.mean(list(phis.values()))), 1)
     per_dir = runner.ensure_run("ssh-periodic", {**PERIODIC, "phi": phi}, args.engine,
                                 args.work / args.engine / f"periodic-W5-phi{phi:g}", np=args.np)
     pa = ssh.analyze_run(per_dir)
@@ -187,7 +219,22 @@ def report(res: dict[str, Any]) -> str:
             f"{fl['h_mean_d']:.1f} | {acc['heap_depth_over_h']:.2f} | {100 * acc['v_surface_variation']:.1f} % | "
             f"{'accepted' if acc['accepted'] else 'REFUSED: ' + '; '.join(acc['refused_because'])} | "
             f"{'%.0f–%.0f' % tuple(reg) if reg else 'none ≥ 2h deep'} |")
-    lines += ["", "φ1 against time from the tilt (1 s windows over the same region):", ""]
+    lines += ["", "The established flow: the deep-heap stretch from the first window whose V_surface is "
+              f"within {100 * ESTABLISHED_TOL:g} % of its last window's (the flow accelerates over its first "
+              "tens of d past the jet):", ""]
+    for c in res["channels"]:
+        e = c.get("established")
+        if not e:
+            lines.append(f"- L = {c['L_d']:.0f} d: none (V_surface never settles within the stretch)")
+            continue
+        acc = e["window_acceptance"]
+        lines.append(
+            f"- L = {c['L_d']:.0f} d, x = {e['region_d'][0]:.0f}–{e['region_d'][1]:.0f} d: φ1, φ2, φ3 = "
+            f"{e['phi']['phi1']:.2f}, {e['phi']['phi2']:.2f}, {e['phi']['phi3']:.2f}° (± {e['phi1_err_block']:.2f}), "
+            f"h = {e['h_mean_d']:.1f} d, heap {acc['heap_depth_over_h']:.2f} h deep, V_surface varying "
+            f"{100 * acc['v_surface_variation']:.1f} %: window "
+            + ("accepted" if acc["accepted"] else "REFUSED: " + "; ".join(acc["refused_because"])))
+    lines += ["", "φ1 against time from the tilt (1 s windows over the deep-heap stretch):", ""]
     for c in res["channels"]:
         pts = ", ".join(f"{q['t0_s']:.1f}–{q['t1_s']:.1f} s: {q['phi1']:.2f}°" if "phi1" in q
                         else f"{q['t0_s']:.1f} s: skipped" for q in c["phi_of_t"])
@@ -196,7 +243,8 @@ def report(res: dict[str, Any]) -> str:
         lines += ["", f"φ(L), a line in 1/L through the {len(pl['L_d'])} channels: φ(∞) = {pl['phi_inf']:.2f}°, "
                   f"φ({pl['L_target_d']:.0f} d) = {pl['phi_at_target']:.2f} ± {pl['phi_at_target_err']:.2f}° "
                   f"against the thesis's {th['phi']:g} ± {th['phi_err']:g}°."]
-    lines += ["", f"Periodic cell (W = 5d, L = 10d, {per['N']} grains) at φ = {per['phi']:g}°: Q_per = "
+    lines += ["", f"Periodic cell (W = 5d, L = 10d, {per['N']} grains) at the longest channel's φ = {per['phi']:g}° "
+              "(its established flow's when that window is accepted): Q_per = "
               f"{per['Q_per']:.0f} grains/s; Q_per/Q = {res['Q_per_over_Q']:.3f} ± {res['Q_per_over_Q_err']:.3f} "
               "against the thesis's 9400/9000 = 1.044.", ""]
     return "\n".join(lines) + "\n"

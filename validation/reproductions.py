@@ -113,6 +113,20 @@ def open_heap_rows(hp: dict[str, Any], so: dict[str, Any] | None) -> list[dict[s
     v, dv, acc = o["parameters"], o["derived"], o["window_acceptance"]
     d = v["d"]
     phi, err = _phi_mean(o), _phi_block_err(o)
+    est = c.get("established")
+    if est and est["window_acceptance"]["accepted"]:  # the accepted window measures the row
+        acc = est["window_acceptance"]
+        phi, err = sum(est["phi"].values()) / 3, est["phi1_err_block"]
+
+    def est_words(x: dict[str, Any]) -> str:
+        e = x.get("established")
+        if not e:
+            return ""
+        a = e["window_acceptance"]
+        return (f"; over its established flow, x = {e['region_d'][0]:.0f}–{e['region_d'][1]:.0f} d: φ = "
+                f"{sum(e['phi'].values()) / 3:.2f} ± {e['phi1_err_block']:.2f}°, heap {a['heap_depth_over_h']:.2f} h "
+                f"deep, V_surface varying {100 * a['v_surface_variation']:.1f} %, window "
+                + ("accepted" if a["accepted"] else "refused (" + "; ".join(a["refused_because"]) + ")"))
     pl = hp["phi_of_L"]
     scale = _scale(round(o["N_steady"]), round(v["L"] / d, 1), round(v["W"] / d, 2), v["kn"], dv["dt"])
     per_len = "; ".join(
@@ -123,7 +137,7 @@ def open_heap_rows(hp: dict[str, Any], so: dict[str, Any] | None) -> list[dict[s
         f"heap {x['record']['window_acceptance']['heap_depth_over_h']:.2f} h deep, V_surface varying "
         f"{100 * x['record']['window_acceptance']['v_surface_variation']:.0f} %, window "
         f"{'accepted' if x['record']['window_acceptance']['accepted'] else 'refused (' + '; '.join(x['record']['window_acceptance']['refused_because']) + ')'}"
-        for x in chans)
+        + est_words(x) for x in chans)
     def last_rise(x: dict[str, Any]) -> float:
         pts = [q["phi1"] for q in x["phi_of_t"] if "phi1" in q]
         return pts[-1] - pts[-2] if len(pts) >= 2 else math.nan
@@ -148,8 +162,14 @@ def open_heap_rows(hp: dict[str, Any], so: dict[str, Any] | None) -> list[dict[s
                  abs(pl["phi_at_target"] - th_phi[0]) <= math.hypot(th_phi[1], pl["phi_at_target_err"]))
     status = ("reproduced" if acc["accepted"] and agree and agree_500 else
               "partly" if agree or agree_500 else "not reproduced")
+    caveat = ""
+    if est and est["window_acceptance"]["accepted"]:
+        caveat = (f" Measured over the L = {c['L_d']:.0f} d channel's established flow: that cut (V_surface "
+                  "within 2.5 % of the stretch's downstream end) was written after this run showed the flow "
+                  "accelerating over its first ≈ 60 d past the jet; one run, its heap built above the angle "
+                  "it reached, 3.2 s after the tilt.")
     why = (f"{phi:.2f}° against 59 ± 1° ({setup}). {per_len}. φ1 in 1 s windows from the tilt: "
-           f"{drift}.{extrap}{earlier}")
+           f"{drift}.{extrap}{earlier}{caveat}")
     nxt = ("the same channel at L = 300 and 500 d from pre-built heaps (sweeps/thesis-scale/"
            "ssh-open-W5-Q9000.toml), runs long enough that φ1(t) is flat, and a heap built above "
            "the expected φ beside one built below it (the steady φ must not depend on the start)")
@@ -166,7 +186,8 @@ def open_heap_rows(hp: dict[str, Any], so: dict[str, Any] | None) -> list[dict[s
                      o["run"]["wall_time_s"], o["engine"],
                      "reproduced" if acc["accepted"] and q_agree else "partly" if q_agree else "not reproduced",
                      f"{q:.3f} against 1.044: the periodic cell (W = 5d, L = 10d, {per['N']} grains) at the "
-                     f"L = {c['L_d']:.0f} d channel's φ = {per['phi']:g}° carries {per['Q_per']:.0f} "
+                     f"L = {c['L_d']:.0f} d channel's φ = {per['phi']:g}° carries {per['Q_per']:.0f} ± "
+                     f"{per.get('Q_per_err') or math.nan:.0f} "
                      "grains/s against the open channel's 9000. The periodic cell's own excess at 59° "
                      "(periodic_Q_W5_59deg) is in this ratio too.",
                      "the periodic cell's excess first (periodic_Q_W5_59deg), then the ratio at the "
