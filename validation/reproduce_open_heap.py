@@ -9,8 +9,10 @@ k_n softened to 4000 N/m at e_n = 0.40. Each channel starts from a pre-built hea
 growth transient, τ ∝ L² (§5.3), is short; the thesis grew its heaps from an empty channel.
 
 The measurement region is where the static heap under the flow is at least 2h deep
-(postproc.ssh_open's window acceptance); φ(L) over the lengths run is reported and
-extrapolated linearly in 1/L.
+(postproc.ssh_open's window acceptance), and within it the established flow: from the first
+window whose V_surface is within 2.5 % of the stretch's last (the flow accelerates over its
+first ≈ 60 d past the jet). φ(L) over the lengths run is reported and extrapolated linearly
+in 1/L; the periodic cell at the longest channel's φ gives Q_per/Q.
 
 Writes ``validation/ssh_open_heap.md`` and ``.json``; runs completed in ``--work`` are reused.
 
@@ -33,14 +35,14 @@ from granflow.postproc import ssh_periodic as ssh
 
 HERE = Path(__file__).parent
 #: Every channel: the thesis's W, Q and grains (k_n softened), θ = 38°, a heap built at 64°
-#: that settles to ≈ 59° (its slope above the base shrinks by the lattice's compaction).
+#: (it settled at 56.6°: its slope above the base shrinks by the lattice's compaction).
 BASE = {"W": "5d", "theta": 38.0, "Q": 9000.0, "heap_angle": 64.0, "t_settle": 0.8,
         "jet_length": "8d", "t_end": 8.0, "dump_dt": 0.1, "series_dt": 0.01,
         "restart_every": 200000}
 #: Per length: the jet above the built heap's top plus a flowing layer (≈ 16d) and margin.
 #: The 120 d heap, built at 64°, settled at 56.6° and grew to ≈ 62.5° in 5 s; the 200 d one
 #: is built at 70° (settling to ≈ 61°) so that it starts near the steady angle, as its
-#: growth time (∝ L²) is ≈ 3× longer, and runs 4 s (what this session affords).
+#: growth time (∝ L²) is ≈ 3× longer, and runs 4 s (45 min on 2 ranks).
 LENGTHS = {"L120": {"L": "120d", "H": "100d", "jet_height": "80d"},
            "L200": {"L": "200d", "H": "150d", "jet_height": "135d", "heap_angle": 70.0, "t_end": 4.0}}
 THESIS = {"phi": 59.0, "phi_err": 1.0, "L_d": 500.0,
