@@ -147,28 +147,26 @@ def cmd_dump_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _window(text: str | None) -> tuple[float, float] | None:
+def _interval(flag: str, text: str | None, names: str, unit: str) -> tuple[float, float] | None:
+    """``A:B`` given to ``flag`` as two numbers with 0 <= A < B (None when not given)."""
     if not text:
         return None
+    a_name, b_name = names.split(":")
     try:
-        t0, t1 = (float(x) for x in text.split(":"))
+        a, b = (float(x) for x in text.split(":"))
     except ValueError:
-        raise UsageError(f"--window {text!r}: expected T0:T1 in seconds") from None
-    if not t1 > t0 >= 0:
-        raise UsageError(f"--window {text!r}: needs 0 <= T0 < T1")
-    return t0, t1
+        raise UsageError(f"{flag} {text!r}: expected {names} in {unit}") from None
+    if not b > a >= 0:
+        raise UsageError(f"{flag} {text!r}: needs 0 <= {a_name} < {b_name}")
+    return a, b
+
+
+def _window(text: str | None) -> tuple[float, float] | None:
+    return _interval("--window", text, "T0:T1", "seconds")
 
 
 def _region(text: str | None) -> tuple[float, float] | None:
-    if not text:
-        return None
-    try:
-        x0, x1 = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise UsageError(f"--region {text!r}: expected X0:X1 in grain diameters") from None
-    if not x1 > x0 >= 0:
-        raise UsageError(f"--region {text!r}: needs 0 <= X0 < X1")
-    return x0, x1
+    return _interval("--region", text, "X0:X1", "grain diameters")
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:

@@ -117,8 +117,11 @@ def measure(run_dir: Path) -> dict[str, Any]:
     # The region is measured in the scan's own windows: wide windows along a sloping heap
     # smear H and h (a 50 d window spans ≈ 20 d of free-surface height here).
     lo, hi = scan["uniform_region_d"]
-    n_win = (max(1, round((region[1] - region[0]) / ((hi - lo) / SCAN_WINDOWS))) if region
-             else ssh_open.N_WINDOWS)
+
+    def scan_windows(stretch: tuple[float, float]) -> int:  # the scan's windows it spans
+        return max(1, round((stretch[1] - stretch[0]) / ((hi - lo) / SCAN_WINDOWS)))
+
+    n_win = scan_windows(region) if region else ssh_open.N_WINDOWS
     a = ssh_open.analyze_run(run_dir, region=region, window=window, windows=n_win) if region else None
     if a is not None:
         ssh_open.write_analysis(a, run_dir)
@@ -126,8 +129,7 @@ def measure(run_dir: Path) -> dict[str, Any]:
     est = established_region(r, n_win) if a is not None else None
     established = None
     if est:
-        n_est = max(1, round((est[1] - est[0]) / ((hi - lo) / SCAN_WINDOWS)))
-        e = ssh_open.analyze_run(run_dir, region=est, window=window, windows=n_est).record
+        e = ssh_open.analyze_run(run_dir, region=est, window=window, windows=scan_windows(est)).record
         established = {"region_d": est, "phi": {k: e["phi"][k] for k in ("phi1", "phi2", "phi3")},
                        "phi1_err_block": e["errors"]["phi1_err_block"],
                        "window_acceptance": e["window_acceptance"],
